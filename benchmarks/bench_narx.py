@@ -1,9 +1,11 @@
 """FROLS speed: toolwatch against SysIdentPy 0.9 in one run, plus per-segment identify time.
 
 1. 50,000 samples, ny = nu = 4, degree 3 with the constant (165 candidates), 20 terms:
-   toolwatch ``build_dictionary`` + ``frols`` against SysIdentPy ``FROLS`` (LeastSquares,
-   order_selection=False), each including its own regressor-matrix build; the selected
-   terms must be the same. Wall time (best of repeats) and tracemalloc peak memory.
+   toolwatch ``frols_signals`` (the route ``identify`` takes: DᵀD from product sums of the
+   lagged signals, only the selected columns formed) against SysIdentPy ``FROLS``
+   (LeastSquares, order_selection=False), each from the raw signals; the selected terms
+   must be the same. Wall time (best of repeats) and tracemalloc peak memory. Also timed:
+   toolwatch's dictionary route, ``build_dictionary`` + ``frols`` (D formed, one syrk).
 2. A record starting from rest (500 zero samples): the ERRs of both (SysIdentPy 0.9's
    Householder step meets sign(0) = 0 there).
 3. ``identify`` (dictionary, FROLS, λ search by differential evolution) on a 1-s segment at
@@ -25,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from toolwatch.narx import Term, build_dictionary, frols, identify
+from toolwatch.narx import Term, build_dictionary, candidate_terms, frols, frols_signals, identify
 
 
 def system(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -71,9 +73,15 @@ def bench_frols(repeats: int) -> dict:
 
     u, y = system(50_000, seed=0)
 
+    cands = candidate_terms(4, 4, 3, constant=True)
+
     def ours():
-        D, target, cands = build_dictionary(u, y, 4, 4, 3, constant=True)
-        return [cands[i] for i in frols(D, target, max_terms=20).indices], D.shape[1]
+        sel = frols_signals(u, y, 4, 4, 3, constant=True, max_terms=20)
+        return [cands[i] for i in sel.indices], len(cands)
+
+    def ours_dictionary():
+        D, target, _ = build_dictionary(u, y, 4, 4, 3, constant=True)
+        return [cands[i] for i in frols(D, target, max_terms=20).indices]
 
     def theirs():
         model = FROLS(xlag=4, ylag=4, basis_function=Polynomial(degree=3),
@@ -82,12 +90,17 @@ def bench_frols(repeats: int) -> dict:
         return [sysidentpy_term(c) for c in model.final_model]
 
     t_ours, cpu_ours, mem_ours, (terms_ours, m) = timed(ours, repeats)
+    t_dict, cpu_dict, mem_dict, terms_dict = timed(ours_dictionary, repeats)
     t_theirs, cpu_theirs, mem_theirs, terms_theirs = timed(theirs, max(1, repeats // 3))
     return {"n_samples": 50_000, "n_candidates": m, "n_terms": 20,
             "toolwatch_s": t_ours, "sysidentpy_s": t_theirs, "speedup": t_theirs / t_ours,
             "toolwatch_cpu_s": cpu_ours, "sysidentpy_cpu_s": cpu_theirs,
             "speedup_cpu": cpu_theirs / cpu_ours,
             "toolwatch_peak_mib": mem_ours, "sysidentpy_peak_mib": mem_theirs,
+            "dictionary_route_s": t_dict, "dictionary_route_cpu_s": cpu_dict,
+            "dictionary_route_peak_mib": mem_dict,
+            "dictionary_route_speedup_cpu": cpu_theirs / cpu_dict,
+            "dictionary_route_same_terms": terms_dict == terms_ours,
             "same_terms_same_order": terms_ours == terms_theirs,
             "same_term_set": set(terms_ours) == set(terms_theirs),
             "terms": [t.name for t in terms_ours]}
@@ -149,6 +162,11 @@ def report(res: dict) -> None:
         print(f"  {label} {f[key + '_s'] * 1e3:9.1f} ms  peak {f[key + '_peak_mib']:7.1f} MiB")
     print(f"  CPU time {f['toolwatch_cpu_s'] * 1e3:.1f} ms against "
           f"{f['sysidentpy_cpu_s'] * 1e3:.1f} ms: {f['speedup_cpu']:.1f}x")
+    print(f"  toolwatch, dictionary formed (build_dictionary + frols) "
+          f"{f['dictionary_route_s'] * 1e3:.1f} ms, CPU {f['dictionary_route_cpu_s'] * 1e3:.1f} ms "
+          f"({f['dictionary_route_speedup_cpu']:.1f}x), peak "
+          f"{f['dictionary_route_peak_mib']:.1f} MiB, same terms: "
+          f"{f['dictionary_route_same_terms']}")
     print(f"  speed-up {f['speedup']:.1f}x; same terms in the same order: "
           f"{f['same_terms_same_order']} (same set: {f['same_term_set']})")
     i = res["identify"]

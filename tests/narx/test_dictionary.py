@@ -10,8 +10,10 @@ from toolwatch.narx import (
     Term,
     build_dictionary,
     candidate_terms,
+    dictionary_columns,
     dictionary_gram,
     frols,
+    lagged_gram,
     n_candidates,
 )
 
@@ -88,3 +90,72 @@ def test_frols_with_a_given_gram_selects_the_same():
     np.testing.assert_allclose(plain.err, given.err, rtol=1e-10)
     with pytest.raises(DataError, match=r"gram must be DᵀD of shape \(83, 83\)"):
         frols(D, target, gram=np.eye(3))
+
+
+def _signals(kind, n, rng):
+    u = rng.standard_normal(n)
+    y = 0.1 * np.cumsum(rng.standard_normal(n)) + 0.5
+    if kind == "oversampled":  # neighbouring lags nearly equal: a badly conditioned D
+        u = np.convolve(u, np.ones(40) / 40, "same")
+        y = np.convolve(y, np.ones(40) / 40, "same")
+    elif kind == "from_rest":  # the first rows of D are all zero
+        u[:200] = 0.0
+        y[:200] = 0.0
+    elif kind == "scaled":  # very different channel scales
+        u, y = 1e4 * u, 1e-3 * y
+    return u, y
+
+
+@pytest.mark.parametrize("kind", ["plain", "oversampled", "from_rest", "scaled"])
+@pytest.mark.parametrize("ny, nu, degree, constant", [
+    (4, 4, 3, True), (4, 4, 3, False), (2, 3, 2, True), (1, 1, 1, False), (3, 1, 4, False),
+    (1, 5, 3, True), (6, 2, 2, False)])
+def test_lagged_gram_equals_the_dictionary_product(kind, ny, nu, degree, constant):
+    """DᵀD and Dᵀy from product sums against the BLAS products of the formed dictionary:
+    equal up to rounding, entry by entry, relative to the columns' norms."""
+    rng = np.random.default_rng(100 * ny + 10 * nu + degree)
+    u, y = _signals(kind, 900, rng)
+    D, target, _ = build_dictionary(u, y, ny, nu, degree, constant=constant)
+    gram, dty = lagged_gram(u, y, ny, nu, degree, constant=constant)
+    direct = D.T @ D
+    norms = np.sqrt(np.diag(direct))
+    assert gram.shape == direct.shape and dty.shape == (D.shape[1],)
+    np.testing.assert_array_less(np.abs(gram - direct), 1e-13 * np.outer(norms, norms) + 1e-300)
+    np.testing.assert_array_less(np.abs(dty - D.T @ target),
+                                 1e-13 * norms * np.linalg.norm(target) + 1e-300)
+    np.testing.assert_array_equal(gram, gram.T)
+
+
+def test_lagged_gram_counts_each_row_once():
+    """Integer signals: every sum is exact in floating point, so the entries are equal."""
+    rng = np.random.default_rng(5)
+    u = rng.integers(-3, 4, 400).astype(float)
+    y = rng.integers(-3, 4, 400).astype(float)
+    D, target, _ = build_dictionary(u, y, 3, 2, 3, constant=True)
+    gram, dty = lagged_gram(u, y, 3, 2, 3, constant=True)
+    np.testing.assert_array_equal(gram, D.T @ D)
+    np.testing.assert_array_equal(dty, D.T @ target)
+    assert gram[0, 0] == len(target)  # the constant column: n - max(ny, nu) ones
+
+
+def test_dictionary_columns_are_the_dictionary_columns_bit_for_bit():
+    rng = np.random.default_rng(6)
+    u, y = rng.standard_normal(300), rng.standard_normal(300)
+    D, _, _ = build_dictionary(u, y, 3, 4, 3, constant=True)
+    cols = np.array([0, 5, 119, 7, D.shape[1] - 1, 5])
+    W = dictionary_columns(u, y, 3, 4, 3, cols, constant=True)
+    assert W.flags.f_contiguous
+    np.testing.assert_array_equal(W, D[:, cols])
+    assert dictionary_columns(u, y, 3, 4, 3, [], constant=True).shape == (len(D), 0)
+    with pytest.raises(ModelError, match=r"column indices must be in 0\.\.119"):
+        dictionary_columns(u, y, 3, 4, 3, [120], constant=True)
+
+
+def test_lagged_gram_refuses_orders_it_cannot_plan():
+    u = np.random.default_rng(0).standard_normal(500)
+    with pytest.raises(ModelError, match="product sums .* use build_dictionary"):
+        lagged_gram(u, u, 30, 30, 3)
+    with pytest.raises(DataError, match="the lags need more than 8"):
+        lagged_gram(np.arange(8.0), np.arange(8.0), 8, 2, 2)
+    with pytest.raises(DataError, match="u has 8 samples but y has 9"):
+        lagged_gram(np.arange(8.0), np.arange(9.0), 2, 2, 2)

@@ -8,8 +8,8 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from toolwatch._errors import DataError, ModelError
-from toolwatch.narx import build_dictionary, frols, information_criterion
-from toolwatch.narx._frols import _qr_project, qr_project
+from toolwatch.narx import build_dictionary, frols, frols_signals, information_criterion
+from toolwatch.narx._frols import _frols_signals, _qr_project, qr_project
 
 
 def _narx_data(n, rng, oversample=False, leading_zeros=0):
@@ -35,10 +35,56 @@ def test_selection_and_err_equal_plain_mgs_frols(oversample, leading_zeros):
     D, target, _ = build_dictionary(u, y, 3, 3, 3)
     if oversample:
         assert np.linalg.cond(D) > 1e8
-    fast = frols(D, target, max_terms=15)
     idx, err = mgs_frols(D, target, 15)
+    fast = frols(D, target, max_terms=15)
     np.testing.assert_array_equal(fast.indices, idx)
     np.testing.assert_allclose(fast.err, err, rtol=0, atol=1e-9)
+    for route in ("products", "dictionary"):  # from the signals, D formed or not
+        sig, tgt = _frols_signals(u, y, 3, 3, 3, constant=False, max_terms=15, err_tol=None,
+                                  criterion=None, collinear_tol=1e-10,
+                                  max_bytes=2**31, route=route)
+        np.testing.assert_array_equal(sig.indices, idx)
+        np.testing.assert_allclose(sig.err, err, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(tgt, target)
+    np.testing.assert_array_equal(frols_signals(u, y, 3, 3, 3, max_terms=15).indices, idx)
+
+
+@pytest.mark.parametrize("kwargs", [{"criterion": "bic", "max_terms": 12},
+                                    {"err_tol": 1e-3, "max_terms": 30},
+                                    {"max_terms": None}])
+def test_frols_signals_equals_frols_on_the_formed_dictionary(kwargs):
+    """Same terms, ERRs, coefficients and criterion values with and without forming D."""
+    u, y = _narx_data(1200, np.random.default_rng(15))
+    D, target, _ = build_dictionary(u, y, 2, 2, 3, constant=True)
+    ref = frols(D, target, **kwargs)
+    got = frols_signals(u, y, 2, 2, 3, constant=True, **kwargs)
+    np.testing.assert_array_equal(got.indices, ref.indices)
+    np.testing.assert_allclose(got.err, ref.err, rtol=1e-9, atol=1e-13)
+    np.testing.assert_allclose(got.coef, ref.coef, rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(got.criterion_values, ref.criterion_values, rtol=1e-10)
+    assert got.n_samples == ref.n_samples == len(target)
+
+
+def test_frols_signals_bad_input():
+    rng = np.random.default_rng(16)
+    u, y = rng.standard_normal(200), rng.standard_normal(200)
+    with pytest.raises(DataError, match="u has 200 samples but y has 199"):
+        frols_signals(u, y[:-1], 2, 2, 2)
+    with pytest.raises(DataError, match="y has 1 NaN"):
+        frols_signals(u, np.r_[y[:-1], np.nan], 2, 2, 2)
+    with pytest.raises(DataError, match="the lags need more than 8"):
+        frols_signals(u[:8], y[:8], 8, 2, 2)
+    with pytest.raises(ModelError, match="ny must be >= 1"):
+        frols_signals(u, y, 0, 2, 2)
+    with pytest.raises(ModelError, match="unknown criterion"):
+        frols_signals(u, y, 2, 2, 2, criterion="hqc")
+    with pytest.raises(ModelError, match=r"FROLS on 10,625 candidates needs 2\.5 GiB"):
+        frols_signals(u, y, 2, 2, 20)
+    with pytest.raises(ModelError, match="would have 8,259,887 candidate terms"):
+        frols_signals(np.sin(np.arange(20000.0)), np.cos(np.arange(20000.0)), 30, 30, 5)
+    with pytest.raises(ModelError, match="route must be"):
+        _frols_signals(u, y, 2, 2, 2, constant=False, max_terms=3, err_tol=None,
+                       criterion=None, collinear_tol=1e-10, max_bytes=2**31, route="fast")
 
 
 def test_leading_zeros_do_not_break_err():

@@ -11,7 +11,10 @@ candidate_terms -- all monomials up to degree ℓ of y(t-1..ny), u(t-1..nu)
 n_candidates    -- how many there are
 build_dictionary -- the dictionary matrix D and target y of Eq. 3
 dictionary_gram -- DᵀD from the dictionary's shift structure (lagged columns are delays)
+lagged_gram     -- DᵀD and Dᵀy from sums of products of the lagged signals, D never formed
+dictionary_columns -- only the chosen columns of D
 frols           -- forward orthogonal least squares term selection by ERR (Billings 2013)
+frols_signals   -- FROLS on the dictionary of (u, y) without forming it
 information_criterion -- AIC, BIC, FPE from the error-to-signal ratio
 ridge           -- (WᵀW + λI)⁻¹Wᵀy, Eq. 5
 search_lambda   -- λ by differential evolution: stable, robust, accurate
@@ -31,7 +34,9 @@ BatchItem    -- one segment of identify_batch
 from toolwatch.narx._dictionary import (
     build_dictionary,
     candidate_terms,
+    dictionary_columns,
     dictionary_gram,
+    lagged_gram,
     n_candidates,
 )
 from toolwatch.narx._estimate import (
@@ -42,7 +47,13 @@ from toolwatch.narx._estimate import (
     ridge,
     search_lambda,
 )
-from toolwatch.narx._frols import CRITERIA, FrolsResult, frols, information_criterion
+from toolwatch.narx._frols import (
+    CRITERIA,
+    FrolsResult,
+    frols,
+    frols_signals,
+    information_criterion,
+)
 from toolwatch.narx._model import FORMAT, NarxModel, Term
 
 __all__ = [
@@ -55,11 +66,14 @@ __all__ = [
     "Term",
     "build_dictionary",
     "candidate_terms",
+    "dictionary_columns",
     "dictionary_gram",
     "frols",
+    "frols_signals",
     "identify",
     "identify_batch",
     "information_criterion",
+    "lagged_gram",
     "n_candidates",
     "ridge",
     "search_lambda",

@@ -6,14 +6,15 @@ import math
 from functools import lru_cache
 from itertools import combinations_with_replacement
 
+import numba
 import numpy as np
 
 from toolwatch._checks import as_signal, check_same_length
 from toolwatch._errors import DataError, ModelError
 from toolwatch.narx._model import Term
 
-__all__ = ["DEFAULT_MAX_BYTES", "build_dictionary", "candidate_terms", "dictionary_gram",
-           "n_candidates"]
+__all__ = ["DEFAULT_MAX_BYTES", "build_dictionary", "candidate_terms", "dictionary_columns",
+           "dictionary_gram", "lagged_gram", "n_candidates"]
 
 DEFAULT_MAX_BYTES = 2 * 1024**3
 """Largest dictionary matrix (bytes) :func:`build_dictionary` allocates unless told more."""
@@ -268,3 +269,223 @@ def dictionary_gram(
                             tail[tail.shape[0] - s:, ib]))
         gram[a[sel], b[sel]] = gram[ia, ib] + ends
     return gram
+
+
+def _lagged_base(u: np.ndarray, y: np.ndarray, ny: int, nu: int) -> tuple[np.ndarray, int]:
+    """The ``ny + nu`` lagged signals of :func:`build_dictionary`'s rows, one per row here."""
+    n = len(y)
+    lag = max(ny, nu)
+    if n <= lag:
+        raise DataError(f"the signals have {n} samples but the lags need more than {lag}; "
+                        "give a longer record or smaller ny/nu")
+    base = np.empty((ny + nu, n - lag))
+    for l in range(1, ny + 1):
+        base[l - 1] = y[lag - l: n - l]
+    for l in range(1, nu + 1):
+        base[ny + l - 1] = u[lag - l: n - l]
+    return base, lag
+
+
+def dictionary_columns(
+    u: np.ndarray, y: np.ndarray, ny: int, nu: int, degree: int, columns: np.ndarray, *,
+    constant: bool = False,
+) -> np.ndarray:
+    """Only the given columns of :func:`build_dictionary`'s ``D``, the rest never formed.
+
+    Parameters
+    ----------
+    u, y : array_like, shape (n,)
+        Input and output signals.
+    ny, nu, degree : int
+        The dictionary's orders.
+    columns : array_like of int
+        Column indices of ``D`` (its candidate order, see :func:`candidate_terms`).
+    constant : bool, optional
+        Whether the dictionary has the constant column.
+
+    Returns
+    -------
+    ndarray, shape (n - max(ny, nu), len(columns)), Fortran order
+        Equal, bit for bit, to ``D[:, columns]``: each column is the product of its lagged
+        signals taken left to right, the order :func:`build_dictionary` multiplies in.
+    """
+    _check_orders(ny, nu, degree)
+    ua, ya = as_signal(u, "u"), as_signal(y, "y")
+    check_same_length(ua, ya)
+    combos = _combos(int(ny) + int(nu), int(degree), bool(constant))
+    idx = np.asarray(columns, dtype=np.int64).reshape(-1)
+    if idx.size and (idx.min() < 0 or idx.max() >= len(combos)):
+        raise ModelError(f"column indices must be in 0..{len(combos) - 1}, got "
+                         f"{idx.min()}..{idx.max()}")
+    base, lag = _lagged_base(ua, ya, int(ny), int(nu))
+    W = np.empty((base.shape[1], idx.size), order="F")
+    for j, k in enumerate(idx):
+        combo = combos[k]
+        if not combo:
+            W[:, j] = 1.0
+            continue
+        W[:, j] = base[combo[0]]
+        for v in combo[1:]:
+            W[:, j] *= base[v]
+    return W
+
+
+#: Largest number of product sums (monomials of degree <= 2ℓ) :func:`lagged_gram` plans for.
+PRODUCT_SUMS_MAX = 2_000_000
+
+
+@lru_cache(maxsize=8)
+def _product_plan(n_base: int, degree: int, constant: bool) -> tuple[np.ndarray, ...]:
+    """Monomials of degree 0..2ℓ in depth-first order, and where each ``DᵀD`` entry is.
+
+    Returns ``depth`` and ``var`` (degree and last factor of each monomial in the order
+    :func:`_product_sums` visits them: a monomial's parent, itself without its last factor,
+    always comes before it and is the last one visited at one degree less), ``is_column``
+    (the monomial is a dictionary column), ``pair`` (``pair[i, j]``: the monomial of
+    column ``i`` times column ``j``) and ``column`` (each column's monomial).
+    """
+    top = 2 * degree
+    depth: list[int] = []
+    var: list[int] = []
+    key: list[int] = []
+    radix = top + 1  # a monomial's key: sum over its factors v of radix**v (exponent digits)
+    weights = [radix**v for v in range(n_base)]
+    stack = [(0, 0, 0)]  # (degree, smallest next factor, key) of each monomial to visit
+    last = [-1]
+    while stack:
+        d, start, k = stack.pop()
+        depth.append(d)
+        key.append(k)
+        var.append(last.pop())
+        if d < top:
+            for v in range(n_base - 1, start - 1, -1):
+                stack.append((d + 1, v, k + weights[v]))
+                last.append(v)
+    keys = np.array(key, dtype=np.int64)
+    order = np.argsort(keys, kind="stable")
+    combos = _combos(n_base, degree, constant)
+    col_keys = np.array([sum(weights[v] for v in c) for c in combos], dtype=np.int64)
+    column = order[np.searchsorted(keys[order], col_keys)]
+    pair = order[np.searchsorted(keys[order], col_keys[:, None] + col_keys[None, :])]
+    is_column = np.zeros(len(keys), dtype=np.bool_)
+    is_column[column] = True
+    return (np.array(depth, dtype=np.int64), np.array(var, dtype=np.int64), is_column,
+            pair, column)
+
+
+def product_sums_count(n_base: int, degree: int) -> int:
+    """Number of monomials of degree 0..2ℓ in ``n_base`` signals: ``C(n_base + 2ℓ, 2ℓ)``."""
+    return math.comb(n_base + 2 * degree, 2 * degree)
+
+
+def lagged_gram(
+    u: np.ndarray, y: np.ndarray, ny: int, nu: int, degree: int, *, constant: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``DᵀD`` and ``Dᵀy`` of :func:`build_dictionary`'s ``D`` and target, ``D`` never formed.
+
+    Parameters
+    ----------
+    u, y : array_like, shape (n,)
+        Input and output signals.
+    ny, nu, degree : int
+        The dictionary's orders.
+    constant : bool, optional
+        Whether the dictionary has the constant column.
+
+    Returns
+    -------
+    gram : ndarray, shape (M, M)
+        ``DᵀD``, both triangles filled.
+    dty : ndarray, shape (M,)
+        ``Dᵀy`` with ``y(t)`` for the rows of ``D`` (the ``target`` of
+        :func:`build_dictionary`).
+
+    Notes
+    -----
+    Every column of ``D`` is a monomial of degree <= ℓ in the ``ny + nu`` lagged signals,
+    so every entry ``Σ_t d_i(t) d_j(t)`` is the sum over the rows of one monomial of degree
+    <= 2ℓ, and many entries are the same sum (``y(t-1)·y(t-2)u(t-1)`` and
+    ``y(t-1)y(t-2)·u(t-1)``): for ny = nu = 4, degree 3 the 13 695 distinct entries of the
+    165 x 165 Gram matrix are 3003 sums. These are computed once each, in blocks of rows
+    that stay in the L1 cache, visiting the monomials depth-first so each is one multiply
+    of its parent's values (kept on a stack of 2ℓ vectors) by one lagged signal; the
+    degree-2ℓ ones are dot products only. This is Korenberg's observation [1]_ that the
+    correlations of a polynomial model's terms are averages of products of lagged signals,
+    used for every entry rather than through the delay relations of
+    :func:`dictionary_gram`. The sums differ from ``D.T @ D`` only in rounding (the
+    products are taken in another order); the tests check them against it.
+
+    References
+    ----------
+    .. [1] M. J. Korenberg, "A robust orthogonal algorithm for system identification and
+       time-series analysis", Biol. Cybern. 60, 267-276, 1989.
+    """
+    _check_orders(ny, nu, degree)
+    ua, ya = as_signal(u, "u"), as_signal(y, "y")
+    check_same_length(ua, ya)
+    n_base = int(ny) + int(nu)
+    count = product_sums_count(n_base, int(degree))
+    if count > PRODUCT_SUMS_MAX or (2 * int(degree) + 1) ** n_base >= 2**62:
+        raise ModelError(f"{count:,} product sums for {n_base} lagged signals at degree "
+                         f"{degree} is more than this route plans for; use build_dictionary "
+                         "and frols(D, y)")
+    depth, var, is_column, pair, column = _product_plan(n_base, int(degree), bool(constant))
+    base, lag = _lagged_base(ua, ya, int(ny), int(nu))
+    sums, sums_y = _product_sums(base, np.ascontiguousarray(ya[lag:]), depth, var, is_column,
+                                 2 * int(degree), 512)
+    return sums[pair], sums_y[column]
+
+
+@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
+def _dot(a: np.ndarray, b: np.ndarray, n: int) -> float:  # pragma: no cover - compiled
+    acc = 0.0
+    for t in range(n):
+        acc += a[t] * b[t]
+    return acc
+
+
+@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
+def _times_sum(out: np.ndarray, a: np.ndarray, b: np.ndarray,
+               n: int) -> float:  # pragma: no cover - compiled
+    acc = 0.0
+    for t in range(n):
+        p = a[t] * b[t]
+        out[t] = p
+        acc += p
+    return acc
+
+
+@numba.njit(fastmath={"reassoc", "contract"}, cache=True)
+def _product_sums(
+    base: np.ndarray, target: np.ndarray, depth: np.ndarray, var: np.ndarray,
+    is_column: np.ndarray, top: int, block: int,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Sums over the rows of every monomial of :func:`_product_plan`, and of each column
+    monomial times ``target``; rows in blocks of ``block`` (see :func:`lagged_gram`)."""
+    n_base, n = base.shape
+    count = depth.shape[0]
+    sums = np.zeros(count)
+    sums_y = np.zeros(count)
+    stack = np.empty((top + 1, block))
+    chunk = np.empty((n_base, block))
+    chunk_y = np.empty(block)
+    for t0 in range(0, n, block):
+        b = min(block, n - t0)
+        for v in range(n_base):
+            for t in range(b):
+                chunk[v, t] = base[v, t0 + t]
+        for t in range(b):
+            chunk_y[t] = target[t0 + t]
+            stack[0, t] = 1.0
+        sums[0] += b
+        if is_column[0]:
+            sums_y[0] += _dot(stack[0], chunk_y, b)
+        for k in range(1, count):
+            d = depth[k]
+            if d == top:
+                sums[k] += _dot(stack[d - 1], chunk[var[k]], b)
+            else:
+                sums[k] += _times_sum(stack[d], stack[d - 1], chunk[var[k]], b)
+                if is_column[k]:
+                    sums_y[k] += _dot(stack[d], chunk_y, b)
+    return sums, sums_y

@@ -18,20 +18,15 @@ from toolwatch._errors import DataError, ModelError, ToolwatchError
 from toolwatch.narx._dictionary import (
     DEFAULT_MAX_BYTES,
     _check_orders,
-    build_dictionary,
-    dictionary_gram,
+    candidate_terms,
+    dictionary_columns,
 )
-from toolwatch.narx._frols import frols, qr_project
+from toolwatch.narx._frols import _frols_signals, qr_project
 from toolwatch.narx._model import NarxModel, Term, _lag_matrix
 
 __all__ = ["BatchItem", "LambdaSearch", "identify", "identify_batch", "ridge", "search_lambda"]
 
 logger = logging.getLogger(__name__)
-
-#: Above this many multiply-adds (rows x candidates²) DᵀD is formed from the dictionary's
-#: shift structure (:func:`dictionary_gram`); below it its gathers cost more than they save
-#: (2044 x 164: 2.4 ms against 1.1 ms for one syrk; 52042 x 968: 0.52 s against 1.0 s).
-SHIFT_GRAM_MIN_FLOPS = 2e9
 
 #: Default range of the relative ridge penalty ``λ / σ_max(W)²`` searched by DE.
 LAM_BOUNDS = (1e-12, 1e-2)
@@ -457,7 +452,8 @@ def identify(
     seed : int, optional
         Seed of the λ search.
     max_bytes : int, optional
-        Largest dictionary allowed in memory.
+        Largest dictionary allowed in memory, for the orders where it is formed (see
+        :func:`frols_signals`).
 
     Returns
     -------
@@ -469,13 +465,15 @@ def identify(
 
     See Also
     --------
-    build_dictionary, frols, ridge, search_lambda
+    build_dictionary, frols, frols_signals, ridge, search_lambda
 
     Notes
     -----
     Steps: the dictionary ``D`` of all monomials (Eq. 2-3) on the estimation part,
-    FROLS term selection by ERR (Eq. 4), ridge parameters (Eq. 5) with λ tuned for
-    stability, robustness and held-out free-run accuracy. Signals are taken as zero before
+    FROLS term selection by ERR (Eq. 4; :func:`frols_signals`, which forms ``DᵀD`` from
+    sums of products of the lagged signals and only the selected columns of ``D``),
+    ridge parameters (Eq. 5) with λ tuned for stability, robustness and held-out
+    free-run accuracy. Signals are taken as zero before
     ``t = 0`` only by :class:`NarxModel`; the fit itself uses the rows ``t >= max(ny, nu)``.
 
     References
@@ -514,16 +512,13 @@ def identify(
             f"{lag + 10 if n_val else 0} held out; give a longer record"
         )
     t0 = time.perf_counter()
-    D, target, cands = build_dictionary(ua[:n_est], ya[:n_est], ny, nu, degree,
-                                        constant=constant, max_bytes=max_bytes)
-    gram = (dictionary_gram(D, ua[:n_est], ya[:n_est], ny, nu, degree, constant=constant)
-            if D.shape[0] * D.shape[1] ** 2 > SHIFT_GRAM_MIN_FLOPS else None)
-    sel = frols(D, target, max_terms=max_terms, err_tol=err_tol, criterion=criterion,
-                gram=gram)
-    del gram
+    sel, target = _frols_signals(ua[:n_est], ya[:n_est], ny, nu, degree, constant=constant,
+                                 max_terms=max_terms, err_tol=err_tol, criterion=criterion,
+                                 collinear_tol=1e-10, max_bytes=max_bytes)
+    cands = candidate_terms(ny, nu, degree, constant)
     terms = [cands[i] for i in sel.indices]
-    W = D[:, sel.indices]
-    del D
+    W = dictionary_columns(ua[:n_est], ya[:n_est], ny, nu, degree, sel.indices,
+                           constant=constant)
     selection: dict[str, Any] = {"n_candidates": len(cands), "criterion": sel.criterion,
                                  "criterion_values": sel.criterion_values.tolist(),
                                  "err_tol": err_tol, "esr": sel.esr}

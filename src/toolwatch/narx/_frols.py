@@ -3,18 +3,36 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 from scipy import linalg
 
+from toolwatch._checks import check_signal_pair
 from toolwatch._errors import DataError, ModelError
-from toolwatch.narx._dictionary import DEFAULT_MAX_BYTES
+from toolwatch.narx._dictionary import (
+    DEFAULT_MAX_BYTES,
+    PRODUCT_SUMS_MAX,
+    _check_orders,
+    build_dictionary,
+    dictionary_columns,
+    dictionary_gram,
+    lagged_gram,
+    n_candidates,
+    product_sums_count,
+)
 
-__all__ = ["CRITERIA", "FrolsResult", "frols", "information_criterion"]
+__all__ = ["CRITERIA", "FrolsResult", "frols", "frols_signals", "information_criterion"]
 
 CRITERIA = ("aic", "bic", "fpe")
+
+#: On the dictionary route, above this many multiply-adds (rows x candidates²) DᵀD is
+#: formed from the dictionary's shift structure (:func:`dictionary_gram`); below it its
+#: gathers cost more than they save (2044 x 164: 2.4 ms against 1.1 ms for one syrk;
+#: 52042 x 968: 0.52 s against 1.0 s).
+SHIFT_GRAM_MIN_FLOPS = 2e9
 
 
 @dataclass(frozen=True)
@@ -162,23 +180,8 @@ def frols(
     if D.ndim != 2 or D.shape[0] != len(y):
         raise DataError(f"D must be (n, M) with n = len(y) = {len(y)}, got shape {D.shape}")
     n, m = D.shape
-    if criterion is not None:
-        criterion = criterion.lower()
-        if criterion not in CRITERIA:
-            raise ModelError(f"unknown criterion {criterion!r}; choose one of "
-                             f"{', '.join(CRITERIA)}")
-    if err_tol is not None and not 0.0 <= err_tol < 1.0:
-        raise ModelError(f"err_tol must be in [0, 1), got {err_tol}")
-    cap = min(m, n - 1) if max_terms is None else min(int(max_terms), m, n - 1)
-    if max_terms is not None and max_terms < 1:
-        raise ModelError(f"max_terms must be >= 1, got {max_terms}")
-    gram_bytes = 3 * 8 * m * m
-    if gram_bytes > DEFAULT_MAX_BYTES:
-        raise ModelError(f"FROLS on {m:,} candidates needs {gram_bytes / 2**30:.1f} GiB for "
-                         "its correlation matrix; lower degree, ny or nu")
-    yy = float(y @ y)
-    if yy == 0.0:
-        raise DataError("the output y is zero over the fitted samples; nothing to model")
+    criterion = _check_options(m, max_terms, err_tol, criterion)
+    yy = _energy(y)
     # Gram matrix DᵀD, formed once (Korenberg's fast orthogonal search); BLAS syrk fills
     # its upper triangle, and only the rows of the selected candidates are ever read
     if gram is None:
@@ -187,7 +190,135 @@ def frols(
         raise DataError(f"gram must be DᵀD of shape {(m, m)}, got {np.shape(gram)}")
     else:
         gram = np.asarray(gram, dtype=float)
-    dty = D.T @ y
+    return _frols_gram(gram, D.T @ y, y, yy, lambda idx: D[:, idx], max_terms=max_terms,
+                       err_tol=err_tol, criterion=criterion, collinear_tol=collinear_tol)
+
+
+def frols_signals(
+    u: np.ndarray,
+    y: np.ndarray,
+    ny: int,
+    nu: int,
+    degree: int,
+    *,
+    constant: bool = False,
+    max_terms: int | None = 20,
+    err_tol: float | None = None,
+    criterion: str | None = None,
+    collinear_tol: float = 1e-10,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+) -> FrolsResult:
+    """FROLS on the dictionary of ``u``, ``y`` (:func:`build_dictionary`), without forming it.
+
+    Parameters
+    ----------
+    u, y : array_like, shape (n,)
+        Input and output signals (finite, equal length, not constant).
+    ny, nu, degree : int
+        Maximum output lag, input lag and polynomial degree of the candidates.
+    constant : bool, optional
+        Include the constant candidate.
+    max_terms, err_tol, criterion, collinear_tol
+        As for :func:`frols`.
+    max_bytes : int, optional
+        Largest dictionary allowed in memory, when it has to be formed (see Notes).
+
+    Returns
+    -------
+    FrolsResult
+        The same selection, ERRs and coefficients as
+        ``frols(*build_dictionary(u, y, ny, nu, degree, constant=constant)[:2], ...)``
+        up to rounding; ``indices`` refer to :func:`candidate_terms`.
+
+    Notes
+    -----
+    ``DᵀD`` and ``Dᵀy`` come from sums of products of the lagged signals
+    (:func:`lagged_gram`) and only the selected columns are formed for the refit
+    (:func:`dictionary_columns`), so memory is ``O(M²)`` rather than ``O(n M)``. When the
+    candidates' pairwise products are too many to plan (more than
+    ``PRODUCT_SUMS_MAX`` monomials of degree <= 2ℓ) the dictionary is built and the Gram
+    matrix taken from it (:func:`dictionary_gram` or one syrk), as :func:`frols` does.
+    """
+    return _frols_signals(u, y, ny, nu, degree, constant=constant, max_terms=max_terms,
+                          err_tol=err_tol, criterion=criterion, collinear_tol=collinear_tol,
+                          max_bytes=max_bytes)[0]
+
+
+def _frols_signals(
+    u: np.ndarray, y: np.ndarray, ny: int, nu: int, degree: int, *, constant: bool,
+    max_terms: int | None, err_tol: float | None, criterion: str | None,
+    collinear_tol: float, max_bytes: int, route: str = "auto",
+) -> tuple[FrolsResult, np.ndarray]:
+    """:func:`frols_signals`, also returning the target ``y(t)``, ``t >= max(ny, nu)``.
+
+    ``route``: ``"auto"``, ``"products"`` (:func:`lagged_gram`) or ``"dictionary"``.
+    """
+    _check_orders(ny, nu, degree)
+    ua, ya = check_signal_pair(u, y, min_samples=2)
+    lag = max(int(ny), int(nu))
+    if len(ya) <= lag:
+        raise DataError(f"the signals have {len(ya)} samples but the lags need more than "
+                        f"{lag}; give a longer record or smaller ny/nu")
+    n_base = int(ny) + int(nu)
+    plannable = (product_sums_count(n_base, int(degree)) <= PRODUCT_SUMS_MAX
+                 and (2 * int(degree) + 1) ** n_base < 2**62)
+    if route == "dictionary" or (route == "auto" and not plannable):
+        D, target, _ = build_dictionary(ua, ya, ny, nu, degree, constant=constant,
+                                        max_bytes=max_bytes)
+        gram = (dictionary_gram(D, ua, ya, ny, nu, degree, constant=constant)
+                if D.shape[0] * D.shape[1] ** 2 > SHIFT_GRAM_MIN_FLOPS else None)
+        return frols(D, target, max_terms=max_terms, err_tol=err_tol, criterion=criterion,
+                     collinear_tol=collinear_tol, gram=gram), target
+    if route != "products" and route != "auto":
+        raise ModelError(f"route must be 'auto', 'products' or 'dictionary', got {route!r}")
+    m = n_candidates(ny, nu, degree, constant)
+    criterion = _check_options(m, max_terms, err_tol, criterion)
+    target = ya[lag:]
+    yy = _energy(target)
+    gram, dty = lagged_gram(ua, ya, ny, nu, degree, constant=constant)
+    return _frols_gram(
+        gram, dty, target, yy,
+        lambda idx: dictionary_columns(ua, ya, ny, nu, degree, idx, constant=constant),
+        max_terms=max_terms, err_tol=err_tol, criterion=criterion,
+        collinear_tol=collinear_tol), target
+
+
+def _check_options(m: int, max_terms: int | None, err_tol: float | None,
+                   criterion: str | None) -> str | None:
+    """Validate FROLS options for ``m`` candidates; the criterion name in lower case."""
+    if criterion is not None:
+        criterion = criterion.lower()
+        if criterion not in CRITERIA:
+            raise ModelError(f"unknown criterion {criterion!r}; choose one of "
+                             f"{', '.join(CRITERIA)}")
+    if err_tol is not None and not 0.0 <= err_tol < 1.0:
+        raise ModelError(f"err_tol must be in [0, 1), got {err_tol}")
+    if max_terms is not None and max_terms < 1:
+        raise ModelError(f"max_terms must be >= 1, got {max_terms}")
+    gram_bytes = 3 * 8 * m * m
+    if gram_bytes > DEFAULT_MAX_BYTES:
+        raise ModelError(f"FROLS on {m:,} candidates needs {gram_bytes / 2**30:.1f} GiB for "
+                         "its correlation matrix; lower degree, ny or nu")
+    return criterion
+
+
+def _energy(y: np.ndarray) -> float:
+    yy = float(y @ y)
+    if yy == 0.0:
+        raise DataError("the output y is zero over the fitted samples; nothing to model")
+    return yy
+
+
+def _frols_gram(
+    gram: np.ndarray, dty: np.ndarray, y: np.ndarray, yy: float,
+    columns: Callable[[np.ndarray], np.ndarray], *, max_terms: int | None,
+    err_tol: float | None, criterion: str | None, collinear_tol: float,
+) -> FrolsResult:
+    """Selection on ``DᵀD`` (upper triangle read), ``Dᵀy``, then the refit on the chosen
+    columns (``columns(idx)`` gives ``D[:, idx]`` as a fresh array, overwritten here)."""
+    m = gram.shape[0]
+    n = len(y)
+    cap = min(m, n - 1) if max_terms is None else min(int(max_terms), m, n - 1)
     chosen_arr, err_steps = _select(gram, dty, yy, cap, collinear_tol,
                                     -1.0 if err_tol is None else float(err_tol))
     chosen = [int(i) for i in chosen_arr]
@@ -201,7 +332,7 @@ def frols(
     idx = np.array(chosen, dtype=np.int64)
     # WᵀW of the selected columns from the upper triangle of DᵀD (no pass over W)
     lo, hi = np.minimum.outer(idx, idx), np.maximum.outer(idx, idx)
-    r, qty = _qr_project(D[:, idx], y, gram[lo, hi], overwrite=True)
+    r, qty = _qr_project(columns(idx), y, gram[lo, hi], overwrite=True)
     err = qty * qty / max(yy, float(qty @ qty))
     coef = linalg.solve_triangular(r, qty, check_finite=False) if len(idx) else np.zeros(0)
     return FrolsResult(indices=idx, err=err, coef=coef, criterion=criterion,
