@@ -10,7 +10,8 @@ function, scaled to the un-profiled median (profiling inflates Python-heavy stag
 the shares are approximate).
 
 Peer: the FROLS term selection of SysIdentPy 0.9.0 on the same pre-processed segment,
-same lags, degree and number of terms, against ``build_dictionary`` + ``frols`` here
+same lags, degree and number of terms, against ``frols_signals`` here (the route
+``identify`` takes)
 (with the constant term, which SysIdentPy always offers); whether the selected terms
 are the same, in the same order, is reported as a cross-check.
 """
@@ -30,8 +31,8 @@ import numpy as np
 #: stage name -> (module path suffix, function name) of its entry point
 STAGES = {
     "preprocess": ("toolwatch/preprocess.py", "apply"),
-    "dictionary": ("toolwatch/narx/_dictionary.py", "build_dictionary"),
-    "frols": ("toolwatch/narx/_frols.py", "frols"),
+    "gram": ("toolwatch/narx/_dictionary.py", "lagged_gram"),
+    "frols": ("toolwatch/narx/_frols.py", "_frols_signals"),
     "lambda_search": ("toolwatch/narx/_estimate.py", "_search"),
     "identify_total": ("toolwatch/narx/_estimate.py", "identify"),
     "gales_nofrf": ("toolwatch/nofrf/_nofrf.py", "evaluate"),
@@ -93,11 +94,10 @@ def breakdown(extractor: Any, segments: list, fs: float, median_ms: float) -> di
     n = len(segments)
     parts = {
         "preprocess": cum["preprocess"],
-        "dictionary": cum["dictionary"],
-        "frols": cum["frols"],
+        "gram": cum["gram"],
+        "frols": cum["frols"] - cum["gram"],
         "lambda_search": cum["lambda_search"],
-        "identify_other": cum["identify_total"] - cum["dictionary"] - cum["frols"]
-        - cum["lambda_search"],
+        "identify_other": cum["identify_total"] - cum["frols"] - cum["lambda_search"],
         "gales_nofrf": cum["gales_nofrf"],
     }
     parts["features_other"] = total - sum(parts.values())
@@ -117,6 +117,7 @@ def timed_breakdown(extractor: Any, segments: list, fs: float) -> dict[str, Any]
     from collections import defaultdict
 
     import toolwatch.narx._estimate as estimate
+    import toolwatch.narx._frols as frols_module
     from toolwatch.nofrf._nofrf import NofrfPlan
     from toolwatch.preprocess import Preprocessor
 
@@ -137,8 +138,8 @@ def timed_breakdown(extractor: Any, segments: list, fs: float) -> dict[str, Any]
         patched.append((owner, name, original))
 
     wrap(Preprocessor, "apply", "preprocess")
-    wrap(estimate, "build_dictionary", "dictionary")
-    wrap(estimate, "frols", "frols")
+    wrap(frols_module, "lagged_gram", "gram")  # called inside _frols_signals
+    wrap(estimate, "_frols_signals", "frols")
     wrap(estimate, "_search", "lambda_search")
     wrap(NofrfPlan, "evaluate", "gales_nofrf")
     try:
@@ -151,6 +152,7 @@ def timed_breakdown(extractor: Any, segments: list, fs: float) -> dict[str, Any]
             setattr(owner, name, original)
     n = len(segments)
     out = {stage: 1e3 * seconds / n for stage, seconds in spent.items()}
+    out["frols"] -= out.get("gram", 0.0)  # selection and refit, the Gram apart
     out["other"] = 1e3 * total / n - sum(out.values())
     out["total"] = 1e3 * total / n
     return {"cpu_ms_per_segment": out}
@@ -172,7 +174,7 @@ def frols_vs_sysidentpy(extractor: Any, segments: list, fs: float,
     """Term selection of both on the same pre-processed segments and the same dictionary.
 
     SysIdentPy's ``Polynomial`` basis always offers the constant term, so toolwatch's
-    dictionary is built with ``constant=True`` here (165 candidates, not the default 164):
+    dictionary has ``constant=True`` here (165 candidates, not the default 164):
     with the constant on one side only, SysIdentPy picks it a few steps in and the two
     greedy paths part from there (``same_terms_share_default_dictionary``).
     """
@@ -180,16 +182,17 @@ def frols_vs_sysidentpy(extractor: Any, segments: list, fs: float,
     from sysidentpy.model_structure_selection import FROLS
     from sysidentpy.parameter_estimation import LeastSquares
 
-    from toolwatch.narx import build_dictionary, frols
+    from toolwatch.narx import candidate_terms, frols_signals
 
     opts = {"ny": 4, "nu": 4, "degree": 3, "max_terms": 20} | extractor.identify
     ny, nu, degree, k = opts["ny"], opts["nu"], opts["degree"], opts["max_terms"]
     ours, peer, same_order, same_set, same_default, err_gap = [], [], [], [], [], []
+    cands = candidate_terms(ny, nu, degree, constant=True)
+    cands0 = candidate_terms(ny, nu, degree)
     for u, y in segments[:repeats]:
         pre = extractor.preprocess.apply(u, y, fs)
         t0 = time.perf_counter()
-        D, target, cands = build_dictionary(pre.u, pre.y, ny, nu, degree, constant=True)
-        res = frols(D, target, max_terms=k)
+        res = frols_signals(pre.u, pre.y, ny, nu, degree, constant=True, max_terms=k)
         ours.append(time.perf_counter() - t0)
         mine = [(tuple(sorted(cands[i].y_lags)), tuple(sorted(cands[i].u_lags)))
                 for i in res.indices]
@@ -204,12 +207,11 @@ def frols_vs_sysidentpy(extractor: Any, segments: list, fs: float,
         same_order.append(mine == theirs)
         same_set.append(len(set(mine) & set(theirs)) / k)
         err_gap.append(abs(float(res.err.sum()) - float(np.sum(model.err[:k]))))
-        D0, target0, cands0 = build_dictionary(pre.u, pre.y, ny, nu, degree)
         default = {(tuple(sorted(cands0[i].y_lags)), tuple(sorted(cands0[i].u_lags)))
-                   for i in frols(D0, target0, max_terms=k).indices}
+                   for i in frols_signals(pre.u, pre.y, ny, nu, degree, max_terms=k).indices}
         same_default.append(len(default & set(theirs)) / k)
     ours_ms, peer_ms = 1e3 * statistics.median(ours), 1e3 * statistics.median(peer)
-    return {"samples": int(pre.u.size), "candidates": int(D.shape[1]), "terms": k,
+    return {"samples": int(pre.u.size), "candidates": len(cands), "terms": k,
             "toolwatch_ms": ours_ms, "sysidentpy_ms": peer_ms,
             "speedup_vs_sysidentpy": peer_ms / ours_ms,
             "same_terms_same_order_share": statistics.mean(same_order),

@@ -27,9 +27,9 @@ from threadpoolctl import threadpool_limits
 from toolwatch._errors import ModelError
 from toolwatch.narx import (
     NarxModel,
-    build_dictionary,
-    dictionary_gram,
-    frols,
+    candidate_terms,
+    dictionary_columns,
+    frols_signals,
     identify,
     search_lambda,
 )
@@ -72,18 +72,18 @@ def select_structure(ue: np.ndarray, ye: np.ndarray) -> tuple[dict, list]:
     n_fit = len(ye) - n_val
     table = []
     for lag in LAGS:
-        D, target, cands = build_dictionary(ue[:n_fit], ye[:n_fit], lag, lag, 3)
-        gram = dictionary_gram(D, ue[:n_fit], ye[:n_fit], lag, lag, 3)
-        sel = frols(D, target, max_terms=max(SIZES), gram=gram)
+        cands = candidate_terms(lag, lag, 3)
+        sel = frols_signals(ue[:n_fit], ye[:n_fit], lag, lag, 3, max_terms=max(SIZES))
+        W = dictionary_columns(ue[:n_fit], ye[:n_fit], lag, lag, 3, sel.indices)
+        target = ye[lag:n_fit]
         for k in SIZES:
             idx = sel.indices[:k]
             try:
-                nmse = search_lambda(D[:, idx], target, [cands[i] for i in idx],
+                nmse = search_lambda(W[:, :k], target, [cands[i] for i in idx],
                                      ue[n_fit - lag:], ye[n_fit - lag:], fs=FS, skip=lag).nmse
             except ModelError:  # no stable λ for this size: not a candidate
                 nmse = float("inf")
             table.append({"ny": lag, "nu": lag, "max_terms": k, "validation_nmse": nmse})
-        del D, gram
     best = min(table, key=lambda r: r["validation_nmse"])
     return best, table
 

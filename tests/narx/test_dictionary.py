@@ -153,8 +153,11 @@ def test_dictionary_columns_are_the_dictionary_columns_bit_for_bit():
 
 def test_lagged_gram_refuses_orders_it_cannot_plan():
     u = np.random.default_rng(0).standard_normal(500)
-    with pytest.raises(ModelError, match="product sums .* use build_dictionary"):
+    with pytest.raises(ModelError, match=r"cannot plan the 90,858,768 product sums of 60 "
+                       r"lagged signals at degree 3 .* use build_dictionary"):
         lagged_gram(u, u, 30, 30, 3)
+    with pytest.raises(ModelError, match="cannot plan the 46,376 product sums"):
+        lagged_gram(u, u, 15, 15, 2)  # few sums, but their keys would overflow int64
     with pytest.raises(DataError, match="the lags need more than 8"):
         lagged_gram(np.arange(8.0), np.arange(8.0), 8, 2, 2)
     with pytest.raises(DataError, match="u has 8 samples but y has 9"):

@@ -207,3 +207,14 @@ def test_refit_falls_back_to_householder_when_the_second_cholesky_fails():
     np.testing.assert_allclose(signs[:, None] * r, r_ref, rtol=0, atol=1e-12 * np.abs(r_ref).max())
     keep = np.abs(np.diag(r_ref)) > 1e-12  # Qᵀy is fixed only on the nonzero pivots
     np.testing.assert_allclose((signs * qty)[keep], (q_ref.T @ y)[keep], rtol=1e-9, atol=1e-12)
+
+
+def test_frols_signals_at_degree_one_and_unequal_lags():
+    """Degree 1 takes the formed dictionary, ny != nu the product sums: both equal frols."""
+    u, y = _narx_data(800, np.random.default_rng(17))
+    for ny, nu, degree in ((6, 3, 1), (1, 4, 2), (5, 2, 3)):
+        D, target, _ = build_dictionary(u, y, ny, nu, degree)
+        ref = frols(D, target, max_terms=6)
+        got = frols_signals(u, y, ny, nu, degree, max_terms=6)
+        np.testing.assert_array_equal(got.indices, ref.indices)
+        np.testing.assert_allclose(got.err, ref.err, rtol=1e-9, atol=1e-13)

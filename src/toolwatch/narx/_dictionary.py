@@ -13,8 +13,9 @@ from toolwatch._checks import as_signal, check_same_length
 from toolwatch._errors import DataError, ModelError
 from toolwatch.narx._model import Term
 
-__all__ = ["DEFAULT_MAX_BYTES", "build_dictionary", "candidate_terms", "dictionary_columns",
-           "dictionary_gram", "lagged_gram", "n_candidates"]
+__all__ = ["DEFAULT_MAX_BYTES", "PRODUCT_SUMS_MAX", "build_dictionary", "candidate_terms",
+           "dictionary_columns", "dictionary_gram", "lagged_gram", "n_candidates",
+           "product_sums_count", "product_sums_plannable"]
 
 DEFAULT_MAX_BYTES = 2 * 1024**3
 """Largest dictionary matrix (bytes) :func:`build_dictionary` allocates unless told more."""
@@ -378,6 +379,16 @@ def product_sums_count(n_base: int, degree: int) -> int:
     return math.comb(n_base + 2 * degree, 2 * degree)
 
 
+def product_sums_plannable(n_base: int, degree: int) -> bool:
+    """Whether :func:`lagged_gram` can plan the product sums of ``n_base`` signals.
+
+    At most ``PRODUCT_SUMS_MAX`` sums, and each monomial's key (its exponents as the
+    digits of a base ``2ℓ + 1`` number) must fit in an int64.
+    """
+    return (product_sums_count(n_base, degree) <= PRODUCT_SUMS_MAX
+            and (2 * degree + 1) ** n_base < 2**62)
+
+
 def lagged_gram(
     u: np.ndarray, y: np.ndarray, ny: int, nu: int, degree: int, *, constant: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -424,11 +435,12 @@ def lagged_gram(
     ua, ya = as_signal(u, "u"), as_signal(y, "y")
     check_same_length(ua, ya)
     n_base = int(ny) + int(nu)
-    count = product_sums_count(n_base, int(degree))
-    if count > PRODUCT_SUMS_MAX or (2 * int(degree) + 1) ** n_base >= 2**62:
-        raise ModelError(f"{count:,} product sums for {n_base} lagged signals at degree "
-                         f"{degree} is more than this route plans for; use build_dictionary "
-                         "and frols(D, y)")
+    if not product_sums_plannable(n_base, int(degree)):
+        raise ModelError(
+            f"lagged_gram cannot plan the {product_sums_count(n_base, int(degree)):,} product "
+            f"sums of {n_base} lagged signals at degree {degree} (it plans at most "
+            f"{PRODUCT_SUMS_MAX:,} sums, and (2*degree + 1)^(ny + nu) below 2^62); use "
+            "build_dictionary and frols(D, y)")
     depth, var, is_column, pair, column = _product_plan(n_base, int(degree), bool(constant))
     base, lag = _lagged_base(ua, ya, int(ny), int(nu))
     sums, sums_y = _product_sums(base, np.ascontiguousarray(ya[lag:]), depth, var, is_column,

@@ -14,14 +14,13 @@ from toolwatch._checks import check_signal_pair
 from toolwatch._errors import DataError, ModelError
 from toolwatch.narx._dictionary import (
     DEFAULT_MAX_BYTES,
-    PRODUCT_SUMS_MAX,
     _check_orders,
     build_dictionary,
     dictionary_columns,
     dictionary_gram,
     lagged_gram,
     n_candidates,
-    product_sums_count,
+    product_sums_plannable,
 )
 
 __all__ = ["CRITERIA", "FrolsResult", "frols", "frols_signals", "information_criterion"]
@@ -234,10 +233,10 @@ def frols_signals(
     -----
     ``DᵀD`` and ``Dᵀy`` come from sums of products of the lagged signals
     (:func:`lagged_gram`) and only the selected columns are formed for the refit
-    (:func:`dictionary_columns`), so memory is ``O(M²)`` rather than ``O(n M)``. When the
-    candidates' pairwise products are too many to plan (more than
-    ``PRODUCT_SUMS_MAX`` monomials of degree <= 2ℓ) the dictionary is built and the Gram
-    matrix taken from it (:func:`dictionary_gram` or one syrk), as :func:`frols` does.
+    (:func:`dictionary_columns`), so memory is ``O(M²)`` rather than ``O(n M)``. For
+    degree 1 (no two Gram entries share a sum), or when the product sums are too many to
+    plan (see :func:`lagged_gram`), the dictionary is built and the Gram matrix taken
+    from it (:func:`dictionary_gram` or one syrk), as :func:`frols` does.
     """
     return _frols_signals(u, y, ny, nu, degree, constant=constant, max_terms=max_terms,
                           err_tol=err_tol, criterion=criterion, collinear_tol=collinear_tol,
@@ -259,10 +258,9 @@ def _frols_signals(
     if len(ya) <= lag:
         raise DataError(f"the signals have {len(ya)} samples but the lags need more than "
                         f"{lag}; give a longer record or smaller ny/nu")
-    n_base = int(ny) + int(nu)
-    plannable = (product_sums_count(n_base, int(degree)) <= PRODUCT_SUMS_MAX
-                 and (2 * int(degree) + 1) ** n_base < 2**62)
-    if route == "dictionary" or (route == "auto" and not plannable):
+    # degree 1 shares no sums between Gram entries: one syrk on the small D is faster
+    products = int(degree) >= 2 and product_sums_plannable(int(ny) + int(nu), int(degree))
+    if route == "dictionary" or (route == "auto" and not products):
         D, target, _ = build_dictionary(ua, ya, ny, nu, degree, constant=constant,
                                         max_bytes=max_bytes)
         gram = (dictionary_gram(D, ua, ya, ny, nu, degree, constant=constant)
