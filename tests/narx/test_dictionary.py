@@ -156,9 +156,78 @@ def test_lagged_gram_refuses_orders_it_cannot_plan():
     with pytest.raises(ModelError, match=r"cannot plan the 90,858,768 product sums of 60 "
                        r"lagged signals at degree 3 .* use build_dictionary"):
         lagged_gram(u, u, 30, 30, 3)
-    with pytest.raises(ModelError, match="cannot plan the 46,376 product sums"):
-        lagged_gram(u, u, 15, 15, 2)  # few sums, but their keys would overflow int64
     with pytest.raises(DataError, match="the lags need more than 8"):
         lagged_gram(np.arange(8.0), np.arange(8.0), 8, 2, 2)
     with pytest.raises(DataError, match="u has 8 samples but y has 9"):
         lagged_gram(np.arange(8.0), np.arange(9.0), 2, 2, 2)
+
+
+@pytest.mark.parametrize("n_rows", [1, 397, 511, 512, 513, 1024, 1025, 1536])
+@pytest.mark.parametrize("ny, nu, degree, constant", [(2, 3, 2, True), (3, 1, 4, False)])
+def test_lagged_gram_at_the_edges_of_its_row_blocks(n_rows, ny, nu, degree, constant):
+    """Rows are summed in blocks of 512: counts just below, at and above a block edge.
+    Small integer signals keep every sum exact, so the entries must be equal."""
+    rng = np.random.default_rng(n_rows)
+    lag = max(ny, nu)
+    u = rng.integers(-2, 3, n_rows + lag).astype(float)
+    y = rng.integers(-2, 3, n_rows + lag).astype(float)
+    D, target, _ = build_dictionary(u, y, ny, nu, degree, constant=constant)
+    assert len(target) == n_rows
+    gram, dty = lagged_gram(u, y, ny, nu, degree, constant=constant)
+    np.testing.assert_array_equal(gram, D.T @ D)
+    np.testing.assert_array_equal(dty, D.T @ target)
+
+
+@pytest.mark.parametrize("ny, nu, degree, constant", [(3, 4, 3, True), (2, 1, 4, False)])
+def test_every_dictionary_column_in_reverse_order_bit_for_bit(ny, nu, degree, constant):
+    rng = np.random.default_rng(7)
+    u, y = rng.standard_normal(250), rng.standard_normal(250)
+    D, _, _ = build_dictionary(u, y, ny, nu, degree, constant=constant)
+    cols = np.arange(D.shape[1])[::-1]
+    np.testing.assert_array_equal(
+        dictionary_columns(u, y, ny, nu, degree, cols, constant=constant), D[:, cols])
+
+
+def test_dictionary_columns_refuses_bad_indices():
+    u = np.random.default_rng(8).standard_normal(100)
+    with pytest.raises(ModelError, match=r"column indices must be in 0\.\.119, got -1\.\.3"):
+        dictionary_columns(u, u, 3, 4, 3, [-1, 0, 3], constant=True)
+    with pytest.raises(ModelError, match="column indices must be integers, got an array of "
+                       "float64"):
+        dictionary_columns(u, u, 3, 4, 3, [1.5, 2.0], constant=True)
+    with pytest.raises(ModelError, match="column indices must be integers, got an array of "
+                       "bool"):
+        dictionary_columns(u, u, 3, 4, 3, np.ones(119, dtype=bool))
+
+
+@pytest.mark.parametrize("ny, nu, degree", [(20, 20, 1), (15, 15, 2), (1, 30, 2)])
+def test_lagged_gram_with_many_lagged_signals(ny, nu, degree):
+    """Many signals at a low degree: thousands of sums whose positions in the walk are
+    computed from their factors; every entry exact for small integer signals."""
+    rng = np.random.default_rng(9)
+    u = rng.integers(-3, 4, 300).astype(float)
+    y = rng.integers(-3, 4, 300).astype(float)
+    D, target, _ = build_dictionary(u, y, ny, nu, degree, constant=True)
+    gram, dty = lagged_gram(u, y, ny, nu, degree, constant=True)
+    np.testing.assert_array_equal(gram, D.T @ D)
+    np.testing.assert_array_equal(dty, D.T @ target)
+
+
+@pytest.mark.parametrize("tiny_input", [True, False])
+def test_lagged_gram_scales_so_no_partial_product_overflows(tiny_input):
+    """Channels 1e±150 apart: some monomials overflow in D and in DᵀD, but an entry that
+    is finite there (u·y times y², say) must be finite and equal here, although the
+    partial product y³ of its row terms is not representable."""
+    rng = np.random.default_rng(10)
+    small, large = 1e-150 * rng.standard_normal(300), 1e150 * rng.standard_normal(300)
+    u, y = (small, large) if tiny_input else (large, small)
+    with np.errstate(over="ignore", invalid="ignore"):
+        D, target, _ = build_dictionary(u, y, 1, 1, 2)
+        direct, direct_y = D.T @ D, D.T @ target
+    gram, dty = lagged_gram(u, y, 1, 1, 2)
+    finite = np.isfinite(direct)
+    assert 0 < finite.sum() < finite.size
+    np.testing.assert_array_equal(np.isfinite(gram), finite)
+    np.testing.assert_allclose(gram[finite], direct[finite], rtol=1e-13, atol=0)
+    finite_y = np.isfinite(direct_y)
+    np.testing.assert_allclose(dty[finite_y], direct_y[finite_y], rtol=1e-13, atol=0)

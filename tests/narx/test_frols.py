@@ -218,3 +218,43 @@ def test_frols_signals_at_degree_one_and_unequal_lags():
         got = frols_signals(u, y, ny, nu, degree, max_terms=6)
         np.testing.assert_array_equal(got.indices, ref.indices)
         np.testing.assert_allclose(got.err, ref.err, rtol=1e-9, atol=1e-13)
+
+
+def test_frols_signals_checks_its_options_before_any_work():
+    rng = np.random.default_rng(18)
+    u, y = rng.standard_normal(200), rng.standard_normal(200)
+    with pytest.raises(ModelError, match="max_terms must be >= 1, got 0"):
+        frols_signals(u, y, 2, 2, 2, max_terms=0)
+    with pytest.raises(ModelError, match=r"err_tol must be in \[0, 1\), got 1.0"):
+        frols_signals(u, y, 2, 2, 2, err_tol=1.0)
+    with pytest.raises(ModelError, match="unknown criterion"):  # before sizing D (8.3M terms)
+        frols_signals(np.sin(np.arange(20000.0)), np.cos(np.arange(20000.0)), 30, 30, 5,
+                      criterion="hqc")
+    upper = frols_signals(u, y, 2, 2, 2, criterion="BIC", max_terms=8)
+    lower = frols_signals(u, y, 2, 2, 2, criterion="bic", max_terms=8)
+    assert upper.criterion == lower.criterion == "bic"
+    np.testing.assert_array_equal(upper.indices, lower.indices)
+
+
+@pytest.mark.parametrize("ny, nu, degree, expected", [
+    (6, 3, 1, "dictionary"), (2, 2, 2, "products"), (3, 3, 3, "products"),
+    (15, 15, 2, "products"), (45, 45, 2, "dictionary")])
+def test_frols_signals_takes_the_route_its_docstring_states(monkeypatch, ny, nu, degree,
+                                                            expected):
+    """Degree 1 and unplannable product sums form the dictionary; otherwise the sums."""
+    import toolwatch.narx._frols as module
+
+    calls = []
+    for name in ("build_dictionary", "dictionary_gram", "lagged_gram"):
+        real = getattr(module, name)
+        monkeypatch.setattr(module, name,
+                            lambda *a, _real=real, _name=name, **k: calls.append(_name)
+                            or _real(*a, **k))
+    u, y = _narx_data(110, np.random.default_rng(19))  # 65..108 rows: syrk below the shifts
+    frols_signals(u, y, ny, nu, degree, max_terms=4)
+    assert calls == (["build_dictionary"] if expected == "dictionary" else ["lagged_gram"])
+    calls.clear()
+    monkeypatch.setattr(module, "SHIFT_GRAM_MIN_FLOPS", 0.0)  # any D: DᵀD from its shifts
+    frols_signals(u, y, ny, nu, degree, max_terms=4)
+    assert calls == (["build_dictionary", "dictionary_gram"] if expected == "dictionary"
+                     else ["lagged_gram"])

@@ -104,6 +104,16 @@ def _combo_term(combo: tuple[int, ...], ny: int) -> Term:
     return Term(tuple(i + 1 for i in combo if i < ny), tuple(i - ny + 1 for i in combo if i >= ny))
 
 
+def _check_dictionary_size(rows: int, m: int, max_bytes: int) -> None:
+    size = rows * m * 8
+    if size > max_bytes:
+        raise ModelError(
+            f"the dictionary would have {m:,} candidate terms x {rows:,} samples = "
+            f"{_fmt_bytes(size)}, more than the {_fmt_bytes(max_bytes)} allowed; lower degree, "
+            "ny or nu, or shorten the record"
+        )
+
+
 def build_dictionary(
     u: np.ndarray,
     y: np.ndarray,
@@ -158,13 +168,7 @@ def build_dictionary(
                         "give a longer record or smaller ny/nu")
     rows = n - lag
     m = n_candidates(ny, nu, degree, constant)
-    size = rows * m * 8
-    if size > max_bytes:
-        raise ModelError(
-            f"the dictionary would have {m:,} candidate terms x {rows:,} samples = "
-            f"{_fmt_bytes(size)}, more than the {_fmt_bytes(max_bytes)} allowed; lower degree, "
-            "ny or nu, or shorten the record"
-        )
+    _check_dictionary_size(rows, m, max_bytes)
     base = [ya[lag - l: n - l] for l in range(1, ny + 1)]
     base += [ua[lag - l: n - l] for l in range(1, nu + 1)]
     combos = _combos(ny + nu, degree, constant)
@@ -314,7 +318,10 @@ def dictionary_columns(
     ua, ya = as_signal(u, "u"), as_signal(y, "y")
     check_same_length(ua, ya)
     combos = _combos(int(ny) + int(nu), int(degree), bool(constant))
-    idx = np.asarray(columns, dtype=np.int64).reshape(-1)
+    idx = np.asarray(columns).reshape(-1)
+    if idx.size and not np.issubdtype(idx.dtype, np.integer):
+        raise ModelError(f"column indices must be integers, got an array of {idx.dtype}")
+    idx = idx.astype(np.int64)
     if idx.size and (idx.min() < 0 or idx.max() >= len(combos)):
         raise ModelError(f"column indices must be in 0..{len(combos) - 1}, got "
                          f"{idx.min()}..{idx.max()}")
@@ -335,43 +342,92 @@ def dictionary_columns(
 PRODUCT_SUMS_MAX = 2_000_000
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=4)
 def _product_plan(n_base: int, degree: int, constant: bool) -> tuple[np.ndarray, ...]:
     """Monomials of degree 0..2ℓ in depth-first order, and where each ``DᵀD`` entry is.
 
-    Returns ``depth`` and ``var`` (degree and last factor of each monomial in the order
+    Returns ``depth`` and ``var`` (each monomial's degree and last factor, in the order
     :func:`_product_sums` visits them: a monomial's parent, itself without its last factor,
     always comes before it and is the last one visited at one degree less), ``is_column``
     (the monomial is a dictionary column), ``pair`` (``pair[i, j]``: the monomial of
-    column ``i`` times column ``j``) and ``column`` (each column's monomial).
+    column ``i`` times column ``j``, int32) and ``column`` (each column's monomial).
+    Positions in that order are computed from the factors (:func:`_pair_ranks`), not
+    looked up.
     """
     top = 2 * degree
-    depth: list[int] = []
-    var: list[int] = []
-    key: list[int] = []
-    radix = top + 1  # a monomial's key: sum over its factors v of radix**v (exponent digits)
-    weights = [radix**v for v in range(n_base)]
-    stack = [(0, 0, 0)]  # (degree, smallest next factor, key) of each monomial to visit
-    last = [-1]
-    while stack:
-        d, start, k = stack.pop()
-        depth.append(d)
-        key.append(k)
-        var.append(last.pop())
-        if d < top:
-            for v in range(n_base - 1, start - 1, -1):
-                stack.append((d + 1, v, k + weights[v]))
-                last.append(v)
-    keys = np.array(key, dtype=np.int64)
-    order = np.argsort(keys, kind="stable")
+    depth, var = _walk(n_base, top, product_sums_count(n_base, degree))
+    # before[k, w]: monomials visited ahead of the first one whose k-th factor is w, among
+    # those sharing the first k - 1 factors: the subtrees of k-th factors below w, each
+    # the C(n_base - w' + top - k, top - k) sequences of up to top - k factors >= w'
+    before = np.zeros((top + 1, n_base + 1), dtype=np.int64)
+    for k in range(1, top + 1):
+        sizes = [math.comb(n_base - w + top - k, top - k) for w in range(n_base)]
+        before[k, 1:] = np.cumsum(sizes)
     combos = _combos(n_base, degree, constant)
-    col_keys = np.array([sum(weights[v] for v in c) for c in combos], dtype=np.int64)
-    column = order[np.searchsorted(keys[order], col_keys)]
-    pair = order[np.searchsorted(keys[order], col_keys[:, None] + col_keys[None, :])]
-    is_column = np.zeros(len(keys), dtype=np.bool_)
+    factors = np.full((len(combos), max(degree, 1)), -1, dtype=np.int64)
+    for i, c in enumerate(combos):
+        factors[i, : len(c)] = c
+    pair = np.empty((len(combos), len(combos)), dtype=np.int32)
+    column = np.empty(len(combos), dtype=np.int64)
+    _pair_ranks(factors, np.array([len(c) for c in combos], dtype=np.int64), before,
+                pair, column)
+    is_column = np.zeros(len(depth), dtype=np.bool_)
     is_column[column] = True
-    return (np.array(depth, dtype=np.int64), np.array(var, dtype=np.int64), is_column,
-            pair, column)
+    return depth, var, is_column, pair, column
+
+
+@numba.njit(cache=True)
+def _walk(n_base: int, top: int, count: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """Degree and last factor of every monomial of degree <= ``top``, depth first: the
+    non-decreasing factor sequences in lexicographic order, each prefix first."""
+    depth = np.empty(count, dtype=np.int64)
+    var = np.empty(count, dtype=np.int64)
+    seq = np.zeros(top + 1, dtype=np.int64)
+    depth[0], var[0] = 0, -1
+    d, k = 0, 1
+    while True:
+        if d < top:  # first child: repeat the last factor (or the first signal)
+            seq[d] = seq[d - 1] if d > 0 else 0
+            d += 1
+        else:  # next sibling, climbing while the last factor is the last signal
+            while d > 0 and seq[d - 1] == n_base - 1:
+                d -= 1
+            if d == 0:
+                break
+            seq[d - 1] += 1
+        depth[k], var[k] = d, seq[d - 1]
+        k += 1
+    return depth, var
+
+
+@numba.njit(cache=True)
+def _pair_ranks(factors: np.ndarray, lengths: np.ndarray, before: np.ndarray,
+                pair: np.ndarray, column: np.ndarray) -> None:  # pragma: no cover
+    """Position in :func:`_walk`'s order of each column's monomial and of each product of
+    two: merge the two sorted factor lists and add, factor by factor, one step down and
+    the subtrees skipped at that depth (``before``)."""
+    m = factors.shape[0]
+    for i in range(m):
+        rank, prev = 0, 0
+        for k in range(lengths[i]):
+            s = factors[i, k]
+            rank += 1 + before[k + 1, s] - before[k + 1, prev]
+            prev = s
+        column[i] = rank
+        for j in range(i, m):
+            a, b, li, lj = 0, 0, lengths[i], lengths[j]
+            rank, prev = 0, 0
+            for k in range(li + lj):
+                if b >= lj or (a < li and factors[i, a] <= factors[j, b]):
+                    s = factors[i, a]
+                    a += 1
+                else:
+                    s = factors[j, b]
+                    b += 1
+                rank += 1 + before[k + 1, s] - before[k + 1, prev]
+                prev = s
+            pair[i, j] = rank
+            pair[j, i] = rank
 
 
 def product_sums_count(n_base: int, degree: int) -> int:
@@ -380,13 +436,9 @@ def product_sums_count(n_base: int, degree: int) -> int:
 
 
 def product_sums_plannable(n_base: int, degree: int) -> bool:
-    """Whether :func:`lagged_gram` can plan the product sums of ``n_base`` signals.
-
-    At most ``PRODUCT_SUMS_MAX`` sums, and each monomial's key (its exponents as the
-    digits of a base ``2ℓ + 1`` number) must fit in an int64.
-    """
-    return (product_sums_count(n_base, degree) <= PRODUCT_SUMS_MAX
-            and (2 * degree + 1) ** n_base < 2**62)
+    """Whether :func:`lagged_gram` plans the product sums of ``n_base`` signals: at most
+    ``PRODUCT_SUMS_MAX`` of them."""
+    return product_sums_count(n_base, degree) <= PRODUCT_SUMS_MAX
 
 
 def lagged_gram(
@@ -419,12 +471,16 @@ def lagged_gram(
     ``y(t-1)y(t-2)·u(t-1)``): for ny = nu = 4, degree 3 the 13 695 distinct entries of the
     165 x 165 Gram matrix are 3003 sums. These are computed once each, in blocks of rows
     that stay in the L1 cache, visiting the monomials depth-first so each is one multiply
-    of its parent's values (kept on a stack of 2ℓ vectors) by one lagged signal; the
+    of its parent's values (kept on a stack of 2ℓ vectors, one per degree below 2ℓ) by
+    one lagged signal; the
     degree-2ℓ ones are dot products only. This is Korenberg's observation [1]_ that the
     correlations of a polynomial model's terms are averages of products of lagged signals,
     used for every entry rather than through the delay relations of
     :func:`dictionary_gram`. The sums differ from ``D.T @ D`` only in rounding (the
-    products are taken in another order); the tests check them against it.
+    products are taken in another order); the tests check them against it. Each lagged
+    signal and ``y`` are scaled by a power of two (exact) so their largest value is below
+    one, and each sum scaled back: an intermediate product cannot overflow where the
+    entry itself does not.
 
     References
     ----------
@@ -439,13 +495,25 @@ def lagged_gram(
         raise ModelError(
             f"lagged_gram cannot plan the {product_sums_count(n_base, int(degree)):,} product "
             f"sums of {n_base} lagged signals at degree {degree} (it plans at most "
-            f"{PRODUCT_SUMS_MAX:,} sums, and (2*degree + 1)^(ny + nu) below 2^62); use "
-            "build_dictionary and frols(D, y)")
+            f"{PRODUCT_SUMS_MAX:,}); use build_dictionary and frols(D, y)")
+    m = n_candidates(ny, nu, degree, constant)
+    if 12 * m * m > DEFAULT_MAX_BYTES:  # the Gram matrix and its int32 plan
+        raise ModelError(f"the Gram matrix of {m:,} candidates and its plan need "
+                         f"{_fmt_bytes(12 * m * m)}, more than {_fmt_bytes(DEFAULT_MAX_BYTES)}; "
+                         "lower degree, ny or nu")
     depth, var, is_column, pair, column = _product_plan(n_base, int(degree), bool(constant))
     base, lag = _lagged_base(ua, ya, int(ny), int(nu))
-    sums, sums_y = _product_sums(base, np.ascontiguousarray(ya[lag:]), depth, var, is_column,
-                                 2 * int(degree), 512)
+    shift = _exponents(base)
+    target = ya[lag:]
+    shift_y = int(_exponents(target[None, :])[0])
+    sums, sums_y = _product_sums(np.ldexp(base, -shift[:, None]), np.ldexp(target, -shift_y),
+                                 depth, var, is_column, 2 * int(degree), 512, shift, shift_y)
     return sums[pair], sums_y[column]
+
+
+def _exponents(rows: np.ndarray) -> np.ndarray:
+    """Per row, the power of two that brings its largest magnitude into [0.5, 1)."""
+    return np.frexp(np.abs(rows).max(axis=1))[1].astype(np.int64)
 
 
 @numba.njit(fastmath={"reassoc", "contract"}, inline="always")
@@ -470,15 +538,19 @@ def _times_sum(out: np.ndarray, a: np.ndarray, b: np.ndarray,
 @numba.njit(fastmath={"reassoc", "contract"}, cache=True)
 def _product_sums(
     base: np.ndarray, target: np.ndarray, depth: np.ndarray, var: np.ndarray,
-    is_column: np.ndarray, top: int, block: int,
+    is_column: np.ndarray, top: int, block: int, shift: np.ndarray, shift_y: int,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Sums over the rows of every monomial of :func:`_product_plan`, and of each column
-    monomial times ``target``; rows in blocks of ``block`` (see :func:`lagged_gram`)."""
+    monomial times ``target``; rows in blocks of ``block`` (see :func:`lagged_gram`).
+
+    ``base`` and ``target`` come scaled by ``2^-shift`` and ``2^-shift_y``; each sum is
+    scaled back by its factors' powers of two at the end (exact: powers of two).
+    """
     n_base, n = base.shape
     count = depth.shape[0]
     sums = np.zeros(count)
     sums_y = np.zeros(count)
-    stack = np.empty((top + 1, block))
+    stack = np.empty((top, block))
     chunk = np.empty((n_base, block))
     chunk_y = np.empty(block)
     for t0 in range(0, n, block):
@@ -500,4 +572,12 @@ def _product_sums(
                 sums[k] += _times_sum(stack[d], stack[d - 1], chunk[var[k]], b)
                 if is_column[k]:
                     sums_y[k] += _dot(stack[d], chunk_y, b)
+    power = np.zeros(top + 1, dtype=np.int64)  # power of two of the monomial at each degree
+    sums_y[0] = math.ldexp(sums_y[0], shift_y)
+    for k in range(1, count):
+        d = depth[k]
+        power[d] = power[d - 1] + shift[var[k]]
+        sums[k] = math.ldexp(sums[k], power[d])
+        if is_column[k]:
+            sums_y[k] = math.ldexp(sums_y[k], power[d] + shift_y)
     return sums, sums_y

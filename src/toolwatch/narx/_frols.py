@@ -14,6 +14,7 @@ from toolwatch._checks import check_signal_pair
 from toolwatch._errors import DataError, ModelError
 from toolwatch.narx._dictionary import (
     DEFAULT_MAX_BYTES,
+    _check_dictionary_size,
     _check_orders,
     build_dictionary,
     dictionary_columns,
@@ -179,7 +180,8 @@ def frols(
     if D.ndim != 2 or D.shape[0] != len(y):
         raise DataError(f"D must be (n, M) with n = len(y) = {len(y)}, got shape {D.shape}")
     n, m = D.shape
-    criterion = _check_options(m, max_terms, err_tol, criterion)
+    criterion = _check_options(max_terms, err_tol, criterion)
+    _check_gram_size(m)
     yy = _energy(y)
     # Gram matrix DᵀD, formed once (Korenberg's fast orthogonal search); BLAS syrk fills
     # its upper triangle, and only the rows of the selected candidates are ever read
@@ -252,7 +254,10 @@ def _frols_signals(
 
     ``route``: ``"auto"``, ``"products"`` (:func:`lagged_gram`) or ``"dictionary"``.
     """
+    if route not in ("auto", "products", "dictionary"):
+        raise ModelError(f"route must be 'auto', 'products' or 'dictionary', got {route!r}")
     _check_orders(ny, nu, degree)
+    criterion = _check_options(max_terms, err_tol, criterion)
     ua, ya = check_signal_pair(u, y, min_samples=2)
     lag = max(int(ny), int(nu))
     if len(ya) <= lag:
@@ -260,17 +265,17 @@ def _frols_signals(
                         f"{lag}; give a longer record or smaller ny/nu")
     # degree 1 shares no sums between Gram entries: one syrk on the small D is faster
     products = int(degree) >= 2 and product_sums_plannable(int(ny) + int(nu), int(degree))
+    m = n_candidates(ny, nu, degree, constant)
     if route == "dictionary" or (route == "auto" and not products):
+        _check_dictionary_size(len(ya) - lag, m, max_bytes)
+        _check_gram_size(m)  # before D and DᵀD are formed
         D, target, _ = build_dictionary(ua, ya, ny, nu, degree, constant=constant,
                                         max_bytes=max_bytes)
         gram = (dictionary_gram(D, ua, ya, ny, nu, degree, constant=constant)
                 if D.shape[0] * D.shape[1] ** 2 > SHIFT_GRAM_MIN_FLOPS else None)
         return frols(D, target, max_terms=max_terms, err_tol=err_tol, criterion=criterion,
                      collinear_tol=collinear_tol, gram=gram), target
-    if route != "products" and route != "auto":
-        raise ModelError(f"route must be 'auto', 'products' or 'dictionary', got {route!r}")
-    m = n_candidates(ny, nu, degree, constant)
-    criterion = _check_options(m, max_terms, err_tol, criterion)
+    _check_gram_size(m)
     target = ya[lag:]
     yy = _energy(target)
     gram, dty = lagged_gram(ua, ya, ny, nu, degree, constant=constant)
@@ -281,9 +286,9 @@ def _frols_signals(
         collinear_tol=collinear_tol), target
 
 
-def _check_options(m: int, max_terms: int | None, err_tol: float | None,
+def _check_options(max_terms: int | None, err_tol: float | None,
                    criterion: str | None) -> str | None:
-    """Validate FROLS options for ``m`` candidates; the criterion name in lower case."""
+    """Validate FROLS options; the criterion name in lower case."""
     if criterion is not None:
         criterion = criterion.lower()
         if criterion not in CRITERIA:
@@ -293,11 +298,15 @@ def _check_options(m: int, max_terms: int | None, err_tol: float | None,
         raise ModelError(f"err_tol must be in [0, 1), got {err_tol}")
     if max_terms is not None and max_terms < 1:
         raise ModelError(f"max_terms must be >= 1, got {max_terms}")
+    return criterion
+
+
+def _check_gram_size(m: int) -> None:
+    """Refuse ``m`` candidates whose correlation matrix and its copies exceed 2 GiB."""
     gram_bytes = 3 * 8 * m * m
     if gram_bytes > DEFAULT_MAX_BYTES:
         raise ModelError(f"FROLS on {m:,} candidates needs {gram_bytes / 2**30:.1f} GiB for "
                          "its correlation matrix; lower degree, ny or nu")
-    return criterion
 
 
 def _energy(y: np.ndarray) -> float:
