@@ -231,3 +231,58 @@ def test_lagged_gram_scales_so_no_partial_product_overflows(tiny_input):
     np.testing.assert_allclose(gram[finite], direct[finite], rtol=1e-13, atol=0)
     finite_y = np.isfinite(direct_y)
     np.testing.assert_allclose(dty[finite_y], direct_y[finite_y], rtol=1e-13, atol=0)
+
+
+def test_lagged_gram_scales_by_magnitude_not_by_the_largest_value():
+    """A channel that is negative apart from a few tiny positive samples: its largest value
+    is 1e-300 but its largest magnitude is about 3, and the power of two must follow the
+    magnitude (scaling by 2^996 would overflow every product)."""
+    rng = np.random.default_rng(22)
+    u = -np.abs(rng.standard_normal(400))
+    u[::50] = 1e-300
+    y = rng.standard_normal(400)
+    D, target, _ = build_dictionary(u, y, 2, 2, 2, constant=True)
+    gram, dty = lagged_gram(u, y, 2, 2, 2, constant=True)
+    direct = D.T @ D
+    norms = np.sqrt(np.diag(direct))
+    assert np.isfinite(gram).all() and np.isfinite(dty).all()
+    np.testing.assert_array_less(np.abs(gram - direct), 1e-13 * np.outer(norms, norms))
+    np.testing.assert_array_less(np.abs(dty - D.T @ target),
+                                 1e-13 * norms * np.linalg.norm(target))
+
+
+def test_lagged_gram_scales_the_target_so_dty_does_not_overflow():
+    """y near the top of the float range, u small and positive: u(t-1)·y(t) summed over the
+    rows is finite (about 1e305), but the same sum with y unscaled and u scaled to [0.5, 1)
+    is above the largest double; the entry must be finite and equal to Dᵀy's."""
+    rng = np.random.default_rng(23)
+    u = 1e-3 * (1.0 + rng.random(300))
+    y = 1.5e306 * (1.0 + rng.random(300))
+    with np.errstate(over="ignore", invalid="ignore"):
+        D, target, terms = build_dictionary(u, y, 1, 1, 2)
+        direct_y = D.T @ target
+    _, dty = lagged_gram(u, y, 1, 1, 2)
+    only_u = np.array([not t.y_lags for t in terms])  # u(t-1), u(t-1)^2
+    assert np.isfinite(direct_y[only_u]).all()
+    np.testing.assert_allclose(dty[only_u], direct_y[only_u], rtol=1e-13, atol=0)
+
+
+def test_lagged_gram_refuses_a_gram_matrix_too_big_to_hold():
+    """Plannable product sums (316,251 for 4 signals at degree 25) but 23,750 candidates:
+    the Gram matrix and its int32 plan would need 6.3 GiB."""
+    u = np.random.default_rng(24).standard_normal(200)
+    with pytest.raises(ModelError, match=r"the Gram matrix of 23,750 candidates and its plan "
+                                         r"need 6\.3 GiB, more than 2\.0 GiB"):
+        lagged_gram(u, u[::-1].copy(), 2, 2, 25)
+
+
+def test_dictionary_exactly_at_max_bytes_is_allowed():
+    """``max_bytes`` is the largest size allowed: 98 rows x 14 columns x 8 bytes fits in
+    10,976 bytes and not in one byte less."""
+    rng = np.random.default_rng(25)
+    u, y = rng.standard_normal(100), rng.standard_normal(100)
+    D, _, _ = build_dictionary(u, y, 2, 2, 2, max_bytes=98 * 14 * 8)
+    assert D.nbytes == 98 * 14 * 8
+    with pytest.raises(ModelError, match=r"14 candidate terms x 98 samples = 10\.7 KiB, more "
+                                         r"than the 10\.7 KiB allowed"):
+        build_dictionary(u, y, 2, 2, 2, max_bytes=98 * 14 * 8 - 1)

@@ -258,3 +258,33 @@ def test_frols_signals_takes_the_route_its_docstring_states(monkeypatch, ny, nu,
     frols_signals(u, y, ny, nu, degree, max_terms=4)
     assert calls == (["build_dictionary", "dictionary_gram"] if expected == "dictionary"
                      else ["lagged_gram"])
+
+
+def test_frols_signals_refuses_a_huge_correlation_matrix_before_forming_the_dictionary(
+        monkeypatch):
+    """140 lagged signals at degree 2: the product sums are not plannable (17 million), so the
+    dictionary route; its 10,010 candidates need 2.2 GiB of correlation matrix, refused
+    before D (a small 30 x 10,010 here) is built."""
+    import toolwatch.narx._frols as module
+
+    monkeypatch.setattr(module, "build_dictionary",
+                        lambda *a, **k: pytest.fail("D was formed before the Gram-size check"))
+    rng = np.random.default_rng(26)
+    u, y = rng.standard_normal(100), rng.standard_normal(100)
+    with pytest.raises(ModelError, match=r"FROLS on 10,010 candidates needs 2\.2 GiB"):
+        frols_signals(u, y, 70, 70, 2)
+
+
+def test_err_tol_zero_is_accepted_and_stops_only_at_max_terms():
+    """err_tol is in [0, 1): 0 is allowed (stop only on an exact fit), which noisy data never
+    reaches, so the selection is the max_terms one of frols on the formed dictionary."""
+    rng = np.random.default_rng(27)
+    u = rng.standard_normal(600)
+    y = np.convolve(u, [0.0, 0.8, -0.3], "same") + 0.1 * u**2 + 0.05 * rng.standard_normal(600)
+    D, target, _ = build_dictionary(u, y, 2, 2, 2)
+    ref = frols(D, target, max_terms=5)
+    np.testing.assert_array_equal(frols(D, target, max_terms=5, err_tol=0.0).indices,
+                                  ref.indices)
+    got = frols_signals(u, y, 2, 2, 2, max_terms=5, err_tol=0.0)
+    np.testing.assert_array_equal(got.indices, ref.indices)
+    np.testing.assert_allclose(got.err, ref.err, rtol=1e-9, atol=1e-13)
