@@ -364,7 +364,7 @@ def _product_plan(n_base: int, degree: int, constant: bool) -> tuple[np.ndarray,
         sizes = [math.comb(n_base - w + top - k, top - k) for w in range(n_base)]
         before[k, 1:] = np.cumsum(sizes)
     combos = _combos(n_base, degree, constant)
-    factors = np.full((len(combos), max(degree, 1)), -1, dtype=np.int64)
+    factors = np.full((len(combos), degree), -1, dtype=np.int64)
     for i, c in enumerate(combos):
         factors[i, : len(c)] = c
     pair = np.empty((len(combos), len(combos)), dtype=np.int32)
@@ -400,32 +400,35 @@ def _walk(n_base: int, top: int, count: int) -> tuple[np.ndarray, np.ndarray]:  
     return depth, var
 
 
+@numba.njit(inline="always")
+def _merged_rank(factors: np.ndarray, i: int, li: int, j: int, lj: int,
+                 before: np.ndarray) -> int:  # pragma: no cover - compiled
+    """Position in :func:`_walk`'s order of the product of the first ``li`` factors of row
+    ``i`` and the first ``lj`` of row ``j``: merge the two sorted lists and add, factor by
+    factor, one step down and the subtrees skipped at that depth (``before``)."""
+    a, b, rank, prev = 0, 0, 0, 0
+    for k in range(li + lj):
+        if b >= lj or (a < li and factors[i, a] <= factors[j, b]):
+            s = factors[i, a]
+            a += 1
+        else:
+            s = factors[j, b]
+            b += 1
+        rank += 1 + before[k + 1, s] - before[k + 1, prev]
+        prev = s
+    return rank
+
+
 @numba.njit(cache=True)
 def _pair_ranks(factors: np.ndarray, lengths: np.ndarray, before: np.ndarray,
                 pair: np.ndarray, column: np.ndarray) -> None:  # pragma: no cover
     """Position in :func:`_walk`'s order of each column's monomial and of each product of
-    two: merge the two sorted factor lists and add, factor by factor, one step down and
-    the subtrees skipped at that depth (``before``)."""
+    two columns (:func:`_merged_rank`)."""
     m = factors.shape[0]
     for i in range(m):
-        rank, prev = 0, 0
-        for k in range(lengths[i]):
-            s = factors[i, k]
-            rank += 1 + before[k + 1, s] - before[k + 1, prev]
-            prev = s
-        column[i] = rank
+        column[i] = _merged_rank(factors, i, lengths[i], i, 0, before)
         for j in range(i, m):
-            a, b, li, lj = 0, 0, lengths[i], lengths[j]
-            rank, prev = 0, 0
-            for k in range(li + lj):
-                if b >= lj or (a < li and factors[i, a] <= factors[j, b]):
-                    s = factors[i, a]
-                    a += 1
-                else:
-                    s = factors[j, b]
-                    b += 1
-                rank += 1 + before[k + 1, s] - before[k + 1, prev]
-                prev = s
+            rank = _merged_rank(factors, i, lengths[i], j, lengths[j], before)
             pair[i, j] = rank
             pair[j, i] = rank
 
@@ -502,18 +505,20 @@ def lagged_gram(
                          f"{_fmt_bytes(12 * m * m)}, more than {_fmt_bytes(DEFAULT_MAX_BYTES)}; "
                          "lower degree, ny or nu")
     depth, var, is_column, pair, column = _product_plan(n_base, int(degree), bool(constant))
-    base, lag = _lagged_base(ua, ya, int(ny), int(nu))
+    base, lag = _lagged_base(ua, ya, int(ny), int(nu))  # a fresh array: scaled in place
     shift = _exponents(base)
+    np.ldexp(base, -shift[:, None], out=base)
     target = ya[lag:]
-    shift_y = int(_exponents(target[None, :])[0])
-    sums, sums_y = _product_sums(np.ldexp(base, -shift[:, None]), np.ldexp(target, -shift_y),
-                                 depth, var, is_column, 2 * int(degree), 512, shift, shift_y)
+    shift_y = int(_exponents(target))
+    sums, sums_y = _product_sums(base, np.ldexp(target, -shift_y), depth, var, is_column,
+                                 2 * int(degree), 512, shift, shift_y)
     return sums[pair], sums_y[column]
 
 
 def _exponents(rows: np.ndarray) -> np.ndarray:
-    """Per row, the power of two that brings its largest magnitude into [0.5, 1)."""
-    return np.frexp(np.abs(rows).max(axis=1))[1].astype(np.int64)
+    """Per row (along the last axis), the power of two that brings its largest magnitude
+    into [0.5, 1)."""
+    return np.frexp(np.abs(rows).max(axis=-1))[1].astype(np.int64)
 
 
 @numba.njit(fastmath={"reassoc", "contract"}, inline="always")
