@@ -33,7 +33,6 @@ from toolwatch.study._manifest import read_manifest, round_label
 from toolwatch.study._run import (
     DEFAULT_CHARTS,
     PAPER_CHART,
-    ChartTrace,
     StudyResult,
     default_extractors,
     load_study,
@@ -50,6 +49,7 @@ from toolwatch.study._table import (
     paper_tool,
     table_ii,
 )
+from toolwatch.study._types import ChartTrace
 
 __all__ = [
     "DEFAULT_CHARTS", "DEMO_SCALES", "META_COLUMNS", "NOT_MEASURED", "NO_ALARM", "PAPER_CHART",

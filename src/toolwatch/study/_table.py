@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from toolwatch.study._manifest import round_label
-
-if TYPE_CHECKING:
-    from toolwatch.study._run import ChartTrace
+from toolwatch.study._types import ChartTrace
 
 NOT_MEASURED = "not measured"
 NO_ALARM = "no alarm"
