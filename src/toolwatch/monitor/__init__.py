@@ -11,6 +11,8 @@ ChartResult         -- a scored stream: statistic, limit, above, run counts, ala
 PointResult         -- one streamed sample
 Contributions       -- per-feature shares of the statistic
 CalibrationWarning  -- the training set is too small for the nominal tail
+save_monitor        -- write a trained monitor (with extractor / wear-estimate slots)
+load_monitor        -- read one back, no training data needed
 
 PCA
 ---
@@ -68,15 +70,11 @@ from toolwatch.monitor._limits import (
     kde_bandwidth,
     kde_limit,
 )
-from toolwatch.monitor._monitor import (
-    CalibrationWarning,
-    ChartResult,
-    Contributions,
-    Monitor,
-    PointResult,
-)
+from toolwatch.monitor._monitor import Monitor, load_monitor
 from toolwatch.monitor._pca import PcaModel, pca
+from toolwatch.monitor._persist import save_monitor
 from toolwatch.monitor._plot import plot_chart, plot_contributions
+from toolwatch.monitor._results import CalibrationWarning, ChartResult, Contributions, PointResult
 from toolwatch.monitor._rules import alarm_index, run_counts
 
 __all__ = [
@@ -97,6 +95,7 @@ __all__ = [
     "jackson_mudholkar_limit",
     "kde_bandwidth",
     "kde_limit",
+    "load_monitor",
     "mewma",
     "mewma_arl",
     "moving_window_t2",
@@ -104,6 +103,7 @@ __all__ = [
     "plot_chart",
     "plot_contributions",
     "run_counts",
+    "save_monitor",
     "spe",
     "subgroup_statistics",
 ]

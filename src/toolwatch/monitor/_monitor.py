@@ -1,175 +1,51 @@
-"""The trained monitor: standardise -> PCA -> chart -> limit -> run rule, in one estimator."""
+"""The trained monitor: standardise -> PCA -> chart -> limit -> run rule, in one estimator.
+
+The result types live in ``_results``, the limit and its calibration report in
+``_calibration``, the file format in ``_persist``.
+"""
 
 from __future__ import annotations
 
 import json
 import logging
-import math
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
 from sklearn.base import BaseEstimator
 
-from toolwatch._errors import DataError, FileFormatError, NotFittedError
-from toolwatch.monitor._arl import ArlEstimate, arl_bootstrap, arl_simulate
-from toolwatch.monitor._charts import in_control_reference, subgroup_sizes, whitening
+from toolwatch._errors import DataError, NotFittedError
+from toolwatch.monitor._arl import ArlEstimate, arl_simulate
+from toolwatch.monitor._calibration import arl_kwargs, arl_report, control_limit, tail_report
+from toolwatch.monitor._charts import in_control_reference, whitening
 from toolwatch.monitor._engines import Engine, MewmaEngine, SpeEngine, T2Engine
-from toolwatch.monitor._limits import (
-    bootstrap_limit,
-    check_quantile,
-    chi2_limit,
-    f_limit,
-    jackson_mudholkar_limit,
-    kde_limit,
-)
+from toolwatch.monitor._limits import check_quantile
 from toolwatch.monitor._pca import PcaModel, pca, standardization
+from toolwatch.monitor._persist import (
+    monitor_from_dict,
+    monitor_to_dict,
+    read_monitor_file,
+    save_monitor,
+)
+from toolwatch.monitor._results import (
+    CalibrationWarning,
+    ChartResult,
+    Contributions,
+    PointResult,
+    check_matrix,
+    check_times,
+    is_number,
+)
 from toolwatch.monitor._rules import check_rule, run_counts
 
 logger = logging.getLogger(__name__)
 
-FORMAT = "toolwatch.monitor/1"
+__all__ = ["CalibrationWarning", "ChartResult", "Contributions", "Monitor", "PointResult",
+           "load_monitor"]
+
 CHARTS = ("t2", "mewma", "spe")
 LIMITS = ("kde", "f", "chi2", "bootstrap", "jm")
-
-
-class CalibrationWarning(UserWarning):
-    """The training set is too small to place the control limit where it claims to be."""
-
-
-@dataclass
-class ChartResult:
-    """A monitored stream: statistic, limit, exceedances and the alarm.
-
-    Attributes
-    ----------
-    statistic : ndarray, shape (n,)
-        The chart statistic of every sample; higher is more anomalous.
-    limit : float
-        The upper control limit ``ucl_``.
-    above : ndarray of bool, shape (n,)
-        ``statistic > limit``.
-    run_length_at : ndarray of int, shape (n,)
-        The run rule's count at each point (successive points above the limit so far).
-    alarm_index : int or None
-        0-based index of the first point at which the rule fires.
-    alarm_time : float or None
-        ``times[alarm_index]`` when times were given.
-    index : ndarray of int, shape (n,)
-        Position of each sample in the tool's stream (training samples come first).
-    times : ndarray or None
-        The times passed to ``score``.
-    """
-
-    statistic: np.ndarray
-    limit: float
-    above: np.ndarray
-    run_length_at: np.ndarray
-    alarm_index: int | None
-    alarm_time: float | None
-    index: np.ndarray
-    times: np.ndarray | None = None
-    chart: str = "t2"
-    run_length: int = 7
-
-    @property
-    def alarm(self) -> bool:
-        """Whether the rule fired anywhere in the stream."""
-        return self.alarm_index is not None
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "chart": self.chart,
-            "limit": self.limit,
-            "run_length": self.run_length,
-            "alarm_index": self.alarm_index,
-            "alarm_time": self.alarm_time,
-            "statistic": self.statistic.tolist(),
-            "above": self.above.tolist(),
-            "run_length_at": self.run_length_at.tolist(),
-            "index": self.index.tolist(),
-            "times": None if self.times is None else self.times.tolist(),
-        }
-
-
-@dataclass(frozen=True)
-class PointResult:
-    """One streamed sample: its statistic, the limit, and the rule's state after it."""
-
-    statistic: float
-    limit: float
-    above: bool
-    run: int
-    alarm: bool
-    index: int
-    time: float | None = None
-
-
-@dataclass
-class Contributions:
-    """Per-feature contributions to the chart statistic of every monitored sample.
-
-    ``values[i, j]`` is feature ``j``'s share of ``statistic[i]``; each row sums to the
-    statistic. ``index`` is the point they are read at by default (the alarm).
-    """
-
-    values: np.ndarray
-    names: list[str]
-    statistic: np.ndarray
-    index: int | None = None
-    chart: str = "t2"
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def at(self, index: int | None = None) -> np.ndarray:
-        """Contributions at ``index`` (default: the alarm, else the largest statistic)."""
-        i = self.index if index is None else index
-        if i is None:
-            i = int(np.argmax(self.statistic))
-        return self.values[i]
-
-    def top(self, n: int = 10, index: int | None = None) -> list[tuple[str, float]]:
-        """The ``n`` largest contributions at ``index`` as ``(name, value)`` pairs."""
-        c = self.at(index)
-        order = np.argsort(c)[::-1][:n]
-        return [(self.names[j], float(c[j])) for j in order]
-
-
-def _check_matrix(X: object, name: str = "X") -> np.ndarray:
-    try:
-        arr = np.asarray(X, dtype=float)
-    except (TypeError, ValueError):
-        raise DataError(f"{name} must be a numeric feature matrix") from None
-    if arr.ndim == 1:
-        arr = arr[None, :]
-    if arr.ndim != 2:
-        raise DataError(
-            f"{name} must be 2-D (samples x features), got shape {arr.shape}; "
-            "reshape a single sample with x.reshape(1, -1)"
-        )
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        r, c = (int(v[0]) for v in np.nonzero(bad))
-        raise DataError(
-            f"{name} has {int(bad.sum())} NaN/Inf value(s), the first at row {r}, feature {c}; "
-            "drop or re-extract those segments"
-        )
-    return arr
-
-
-def _check_times(times: object, n: int) -> np.ndarray | None:
-    if times is None:
-        return None
-    t = np.asarray(times, dtype=float).reshape(-1)
-    if t.size != n:
-        raise DataError(f"times has {t.size} entries but X has {n} samples")
-    return t
-
-
-def _is_number(x: object) -> bool:
-    return isinstance(x, int | float | np.number) and not isinstance(x, bool)
 
 
 class Monitor(BaseEstimator):
@@ -305,7 +181,7 @@ class Monitor(BaseEstimator):
         if self.chart not in CHARTS:
             raise DataError(f"chart must be one of {CHARTS}, got {self.chart!r}")
         check_quantile(self.alpha, "alpha", "0.001 for a 0.1 % false-alarm level")
-        if not (_is_number(self.limit) or self.limit in LIMITS):
+        if not (is_number(self.limit) or self.limit in LIMITS):
             raise DataError(f"limit must be one of {LIMITS} or a number, got {self.limit!r}")
         if self.limit == "jm" and self.chart != "spe":
             raise DataError("limit='jm' (Jackson-Mudholkar) is for chart='spe' only")
@@ -319,7 +195,7 @@ class Monitor(BaseEstimator):
             raise DataError(f"window must be a positive integer, got {self.window!r}")
         if self.scale not in ("paper", "subgroup"):
             raise DataError(f"scale must be 'paper' or 'subgroup', got {self.scale!r}")
-        if not (_is_number(self.lam) and 0.0 < float(self.lam) <= 1.0):
+        if not (is_number(self.lam) and 0.0 < float(self.lam) <= 1.0):
             raise DataError(f"lam must be in (0, 1], got {self.lam!r}")
         if self.mewma_covariance not in ("asymptotic", "exact"):
             raise DataError(
@@ -353,8 +229,8 @@ class Monitor(BaseEstimator):
         self
         """
         self._validate_params()
-        Xa = _check_matrix(X)
-        t = _check_times(times, len(Xa))
+        Xa = check_matrix(X)
+        t = check_times(times, len(Xa))
         n, r = Xa.shape
         if feature_names is not None and len(feature_names) != r:
             raise DataError(f"feature_names has {len(feature_names)} names but X has {r} features")
@@ -385,7 +261,7 @@ class Monitor(BaseEstimator):
             )
         self.engine_ = self._build_engine(u, names)
         self.train_statistic_, engine_state = self.engine_.exact(u, self.engine_.initial_state())
-        self.ucl_ = self._limit(self.train_statistic_)
+        self.ucl_ = control_limit(self, self.train_statistic_)
         self.labels_ = self.train_statistic_ > self.ucl_
         keep = self._n_flags()
         counts = run_counts(self.labels_, self.rule, self.rule_window)
@@ -397,7 +273,7 @@ class Monitor(BaseEstimator):
             "last_time": None if t is None else float(t[-1]),
         }
         self.state_ = json.loads(json.dumps(self.train_state_))
-        self.arl_report_ = self._arl_report(u) if self.arl else self._tail_report()
+        self.arl_report_ = arl_report(self, u) if self.arl else tail_report(self)
         if self.arl_report_.get("warning"):
             warnings.warn(self.arl_report_["warning"], CalibrationWarning, stacklevel=2)
         return self
@@ -441,130 +317,6 @@ class Monitor(BaseEstimator):
         mw.sim_mean, mw.sim_cov = sim_mean, sim_cov
         return mw
 
-    def _block_length(self, n: int) -> int:
-        if self.block_length is not None:
-            b = int(self.block_length)
-        elif self.chart == "t2":
-            b = 2 * int(self.window)
-        elif self.chart == "mewma":
-            b = math.ceil(2 * (2 - self.lam) / self.lam)
-        else:
-            b = math.ceil(n ** (1 / 3))
-        return max(1, min(b, n))
-
-    def _subgroup_bias(self, n: int) -> float:
-        """``c`` with E[C̄] ≈ c Σ: the mean of (n_k - 1)/n_k over the training subgroups."""
-        if self.window == 1:
-            return 1.0
-        nk = subgroup_sizes(np.arange(1, n + 1), int(self.window))
-        return float(np.mean((nk - 1) / nk))
-
-    def _limit(self, stat: np.ndarray) -> float:
-        q = 1.0 - float(self.alpha)
-        n = len(stat)
-        if _is_number(self.limit):
-            return float(self.limit)
-        if self.limit == "kde":
-            return kde_limit(stat, q, self.bandwidth)
-        if self.limit == "bootstrap":
-            return bootstrap_limit(stat, q, self._block_length(n), 1000, self.random_state)
-        eng = self.engine_
-        if isinstance(eng, SpeEngine):
-            assert self.pca_ is not None
-            lam_res = self.pca_.explained_variance[self.pca_.n_components :]
-            lam_res = lam_res[lam_res > 0]
-            if self.limit == "jm":
-                return jackson_mudholkar_limit(lam_res, q)
-            th1, th2 = float(lam_res.sum()), float((lam_res**2).sum())
-            return chi2_limit(th1**2 / th2, q, th2 / th1)  # Box (1954): g χ²_h
-        p = int(eng.W.shape[1])  # the rank kept (fewer than R' after singular="drop")
-        if self.chart == "mewma":
-            return chi2_limit(p, q)
-        c, w = self._subgroup_bias(n), int(self.window)
-        factor = 1.0 / c if self.scale == "subgroup" else self.n_components_ / (c * w)
-        if self.limit == "chi2":
-            return chi2_limit(p, q, factor)
-        if w == 1:  # individuals: T²_std ~ p(m+1)(m-1)/(m(m-p)) F(p, m-p), C̄ = (m-1)/m S
-            if n <= p:
-                raise DataError(f"the F limit needs more training samples ({n}) than "
-                                f"components ({p}); use limit='kde'")
-            return float(factor * p * (n + 1) / (n - p) * stats.f.ppf(q, p, n - p))
-        return f_limit(p, n / w, w, q, factor)
-
-    # ------------------------------------------------------------------ calibration
-    def _effective_sample_size(self, n: int) -> float:
-        if self.chart == "t2":
-            return n / int(self.window)
-        if self.chart == "mewma":
-            return n * self.lam / (2.0 - self.lam)
-        return float(n)
-
-    def _tail_report(self) -> dict[str, Any]:
-        n = len(self.train_statistic_)
-        ess = self._effective_sample_size(n)
-        need = 1.0 / float(self.alpha)
-        warning = None
-        if ess < need:
-            warning = (
-                f"training has {n} samples, about {ess:.0f} independent ones for this chart, "
-                f"too few to place a {1 - self.alpha:g} limit (needs about 1/alpha = "
-                f"{need:.0f}); the limit is an extrapolation: read the ARL report"
-            )
-        return {
-            "alpha": float(self.alpha),
-            "ucl": float(self.ucl_),
-            "limit": self.limit if isinstance(self.limit, str) else float(self.limit),
-            "run_length": int(self.run_length),
-            "rule": self.rule,
-            "n_train": n,
-            "effective_sample_size": ess,
-            "tail_needs": need,
-            "tail_ok": ess >= need,
-            "train_exceedances": int(self.labels_.sum()),
-            "warning": warning,
-        }
-
-    def _arl_kwargs(self) -> dict[str, Any]:
-        return {
-            "run_length": int(self.run_length),
-            "rule": self.rule,
-            "rule_window": self.rule_window,
-            "n_reps": int(self.arl_reps),
-            "max_len": int(self.arl_max_len),
-        }
-
-    def _sim_stream(self, u: np.ndarray) -> np.ndarray:
-        if isinstance(self.engine_, SpeEngine):
-            return self.engine_.residual_scores(u)
-        return u
-
-    def _arl_report(self, u: np.ndarray) -> dict[str, Any]:
-        report = self._tail_report()
-        eng = self.engine_
-        stream = self._sim_stream(u)
-        b = self._block_length(len(u))
-        delta = float(self.arl_noncentrality)
-        out: dict[str, ArlEstimate] = {}
-        for label, nc in (("arl0", 0.0), ("arl1", delta)):
-            out[f"{label}_simulation"] = arl_simulate(
-                eng, self.ucl_, eng.sim_mean, eng.sim_cov, nc,
-                random_state=self.random_state, **self._arl_kwargs(),
-            )
-            out[f"{label}_bootstrap"] = arl_bootstrap(
-                eng, self.ucl_, stream, nc, b, random_state=self.random_state,
-                **self._arl_kwargs(),
-            )
-        report.update({k: v.to_dict() for k, v in out.items()})
-        report["noncentrality"] = delta
-        report["block_length"] = b
-        report["nominal_arl0_single_point"] = 1.0 / float(self.alpha)
-        logger.info(
-            "ARL0 %.0f (simulation) / %.0f (bootstrap), ARL1 at %.2g: %.1f / %.1f",
-            out["arl0_simulation"].arl, out["arl0_bootstrap"].arl, delta,
-            out["arl1_simulation"].arl, out["arl1_bootstrap"].arl,
-        )
-        return report
-
     def simulate_arl(self, noncentrality: float = 0.0, **kwargs: Any) -> ArlEstimate:
         """ARL of the trained chart for a mean shift, on Gaussian streams.
 
@@ -573,7 +325,7 @@ class Monitor(BaseEstimator):
         ``arl_report_``.
         """
         self._check_fitted()
-        kw = self._arl_kwargs()
+        kw = arl_kwargs(self)
         kw.update({k: v for k, v in kwargs.items() if k in ("n_reps", "max_len")})
         eng = self.engine_
         return arl_simulate(eng, self.ucl_, eng.sim_mean, eng.sim_cov, noncentrality,
@@ -587,7 +339,7 @@ class Monitor(BaseEstimator):
             )
 
     def _check_X(self, X: object) -> np.ndarray:
-        Xa = _check_matrix(X)
+        Xa = check_matrix(X)
         if Xa.shape[1] != self.n_features_in_:
             raise DataError(
                 f"X has {Xa.shape[1]} features but the monitor was trained on "
@@ -637,7 +389,7 @@ class Monitor(BaseEstimator):
         """
         self._check_fitted()
         Xa = self._check_X(X)
-        t = _check_times(times, len(Xa))
+        t = check_times(times, len(Xa))
         stat, above, counts, _ = self._advance(Xa, self.train_state_)
         hits = np.flatnonzero(counts >= self.run_length)
         idx = int(hits[0]) if hits.size else None
@@ -755,106 +507,29 @@ class Monitor(BaseEstimator):
             index = res.alarm_index
         return Contributions(values, list(self.feature_names_in_), stat, index, self.chart)
 
+
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict[str, Any]:
         """Everything needed to score without the training data, as JSON types."""
         self._check_fitted()
-        import scipy
-        import sklearn
+        return monitor_to_dict(self)
 
-        from toolwatch import __version__
-
-        eng = self.engine_
-        W = None if isinstance(eng, SpeEngine) else eng.W.tolist()
-        chart: dict[str, Any] = {"W": W,
-                                 "sim_mean": eng.sim_mean.tolist(),
-                                 "sim_cov": np.atleast_2d(eng.sim_cov).tolist()}
-        if self.z_bar_ is not None:
-            chart["z_bar"] = np.asarray(self.z_bar_).tolist()
-            chart["C_bar"] = np.asarray(self.C_bar_).tolist()
-        return {
-            "format": FORMAT,
-            "config": self.get_params(),
-            "versions": {"toolwatch": __version__, "numpy": np.__version__,
-                         "scipy": scipy.__version__, "scikit-learn": sklearn.__version__},
-            "n_features_in": self.n_features_in_,
-            "feature_names": list(self.feature_names_in_),
-            "standardization": {"mean": self.mean_.tolist(), "scale": self.scale_.tolist()},
-            "pca": None if self.pca_ is None else self.pca_.to_dict(),
-            "n_components": self.n_components_,
-            "dropped_components": list(self.dropped_components_),
-            "chart": chart,
-            "ucl": float(self.ucl_),
-            "train_statistic": self.train_statistic_.tolist(),
-            "train_state": self.train_state_,
-            "state": self.state_,
-            "arl_report": self.arl_report_,
-            "extra": getattr(self, "extra_", {}),
-        }
-
-    def save(self, path: str | Path) -> Path:
-        """Write the trained monitor to one JSON file."""
-        p = Path(path)
-        p.write_text(json.dumps(self.to_dict(), indent=1))
-        return p
+    def save(self, path: str | Path, extra: dict[str, Any] | None = None) -> Path:
+        """Write the trained monitor to one JSON file (see :func:`save_monitor`)."""
+        self._check_fitted()
+        return save_monitor(path, self, extra)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Monitor:
         """Rebuild a trained monitor from :meth:`to_dict` output."""
-        if not isinstance(d, dict) or d.get("format") != FORMAT:
-            got = d.get("format") if isinstance(d, dict) else type(d).__name__
-            raise FileFormatError(f"not a toolwatch monitor (format {got!r}, expected {FORMAT!r})")
-        try:
-            mon = cls(**d["config"])
-            mon.n_features_in_ = int(d["n_features_in"])
-            mon.feature_names_in_ = list(d["feature_names"])
-            mon.mean_ = np.asarray(d["standardization"]["mean"], dtype=float)
-            mon.scale_ = np.asarray(d["standardization"]["scale"], dtype=float)
-            mon.pca_ = None if d["pca"] is None else PcaModel.from_dict(d["pca"])
-            mon.n_components_ = int(d["n_components"])
-            mon.dropped_components_ = tuple(d["dropped_components"])
-            ch = d["chart"]
-            mon.z_bar_ = None if "z_bar" not in ch else np.asarray(ch["z_bar"], dtype=float)
-            mon.C_bar_ = None if "C_bar" not in ch else np.asarray(ch["C_bar"], dtype=float)
-            mon.engine_ = mon._engine_from(ch)
-            mon.ucl_ = float(d["ucl"])
-            mon.train_statistic_ = np.asarray(d["train_statistic"], dtype=float)
-            mon.labels_ = mon.train_statistic_ > mon.ucl_
-            mon.train_state_ = d["train_state"]
-            mon.state_ = d["state"]
-            mon.arl_report_ = d["arl_report"]
-            mon.extra_ = d.get("extra", {})
-        except (KeyError, TypeError, ValueError) as exc:
-            raise FileFormatError(
-                f"monitor file is incomplete or corrupt ({exc!r}); retrain it"
-            ) from None
-        return mon
-
-    def _engine_from(self, ch: dict[str, Any]) -> Engine:
-        sim_mean = np.asarray(ch["sim_mean"], dtype=float)
-        sim_cov = np.asarray(ch["sim_cov"], dtype=float)
-        eng: Engine
-        if self.chart == "spe":
-            assert self.pca_ is not None
-            eng = SpeEngine(self.pca_.loadings, self.pca_.residual_loadings)
-        elif self.chart == "t2":
-            eng = T2Engine(np.asarray(ch["z_bar"], dtype=float), np.asarray(ch["W"], dtype=float),
-                           int(self.window), self.scale)
-        else:
-            eng = MewmaEngine(np.asarray(ch["z_bar"], dtype=float),
-                              np.asarray(ch["W"], dtype=float), float(self.lam),
-                              self.mewma_covariance)
-        eng.sim_mean, eng.sim_cov = sim_mean, sim_cov
-        return eng
+        return monitor_from_dict(cls, d)
 
     @classmethod
     def load(cls, path: str | Path) -> Monitor:
         """Read a monitor written by :meth:`save`; no training data needed."""
-        p = Path(path)
-        if not p.is_file():
-            raise FileFormatError(f"no monitor file at {p}; train one with `toolwatch train`")
-        try:
-            d = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise FileFormatError(f"{p} is not a JSON monitor file ({exc}); retrain it") from None
-        return cls.from_dict(d)
+        return monitor_from_dict(cls, read_monitor_file(path))
+
+
+def load_monitor(path: str | Path) -> Monitor:
+    """Read a monitor file: the trained monitor with its ``extractor_`` and ``wear_estimate_``."""
+    return Monitor.load(path)

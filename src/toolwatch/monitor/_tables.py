@@ -12,7 +12,8 @@ import numpy as np
 import pandas as pd
 
 from toolwatch._errors import DataError
-from toolwatch.monitor._monitor import CalibrationWarning, ChartResult, Contributions, Monitor
+from toolwatch.monitor._monitor import Monitor
+from toolwatch.monitor._results import CalibrationWarning, ChartResult, Contributions
 
 logger = logging.getLogger(__name__)
 
