@@ -1,0 +1,127 @@
+"""Monitoring commands: ``train`` a monitor on a feature table, ``monitor`` a table with it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from toolwatch.cli._common import app, check_figure_path, emit_json
+
+
+@app.command()
+def train(
+    features: Path = typer.Argument(..., help="Feature table (.parquet) of one tool's life."),
+    train_where: str = typer.Option(..., "--train-where",
+                                    help='Training rows, a pandas query, e.g. "layer <= 2".'),
+    out: Path = typer.Option(Path("monitor.json"), "-o", "--out", help="Monitor file to write."),
+    tool: str | None = typer.Option(None, "--tool", help="Tool to train on (several in table)."),
+    chart: str = typer.Option("t2", "--chart", help="t2 (paper), mewma or spe."),
+    no_pca: bool = typer.Option(False, "--no-pca", help="Standardise only (signal features)."),
+    components: float = typer.Option(0.99, "--components",
+                                     help="Variance fraction to keep, or a count (>= 1)."),
+    window: int = typer.Option(20, "--window", help="Moving-window length w."),
+    scale: str = typer.Option("paper", "--scale",
+                              help="Factor of Eq. 15: paper (R') or subgroup (n_k)."),
+    limit: str = typer.Option("kde", "--limit", help="kde, f, chi2, bootstrap or jm."),
+    alpha: float = typer.Option(0.001, "--alpha", help="Nominal false-alarm rate per point."),
+    run_length: int = typer.Option(7, "--run-length", help="Successive points for an alarm."),
+    singular: str = typer.Option("raise", "--singular",
+                                 help="Singular in-control covariance: raise or drop."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Train a monitor on part of a feature table and save it to one JSON file."""
+    from toolwatch.monitor._tables import train_on_table, train_summary
+
+    n_comp = int(components) if components >= 1 else components
+    mon, sel = train_on_table(features, train_where, tool, chart=chart, pca=not no_pca,
+                              n_components=n_comp, window=window, scale=scale, limit=limit,
+                              alpha=alpha, run_length=run_length, singular=singular)
+    mon.save(out)
+    summary = {**train_summary(mon, sel), "monitor": str(out)}
+    rep = summary["arl_report"]
+    if as_json:
+        emit_json(summary)
+        if rep.get("warning"):
+            typer.echo(f"warning: {rep['warning']}", err=True)
+        return
+    typer.echo(f"trained {chart} monitor on {summary['n_train']} samples of tool "
+               f"{sel.tool or '-'} ({summary['n_features']} features -> "
+               f"{summary['n_components']} components); UCL {summary['ucl']:.4g}; -> {out}")
+    for key in ("arl0_simulation", "arl0_bootstrap", "arl1_simulation", "arl1_bootstrap"):
+        if key in rep:
+            e = rep[key]
+            bound = ">= " if e["n_censored"] else ""
+            typer.echo(f"  {key.replace('_', ' ')}: {bound}{e['arl']:.1f} samples "
+                       f"(se {e['se']:.1f}, {e['n_censored']}/{e['n_reps']} censored)")
+    if rep.get("warning"):
+        typer.echo(f"warning: {rep['warning']}", err=True)
+
+
+@app.command("monitor")
+def monitor_cmd(
+    monitor_file: Path = typer.Argument(..., help="Monitor file written by 'toolwatch train'."),
+    features: Path = typer.Argument(..., help="Feature table (.parquet) to monitor."),
+    where: str | None = typer.Option(None, "--where",
+                                     help="Rows to score (default: those not trained on)."),
+    tool: str | None = typer.Option(None, "--tool", help="Tool to monitor (default: trained)."),
+    png: Path | None = typer.Option(None, "--png", help="Write the control chart as PNG."),
+    contrib_png: Path | None = typer.Option(
+        None, "--contributions", help="Bar chart (PNG) of the features driving the alarm."),
+    heatmap_png: Path | None = typer.Option(
+        None, "--heatmap", help="Heat map (PNG) of every feature's contribution up to it."),
+    points: bool = typer.Option(False, "--points", help="List every point, not only the alarm."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """Score a feature table with a trained monitor: statistic, limit, alarm, causes."""
+    from toolwatch.monitor import Monitor
+    from toolwatch.monitor._tables import contribution_summary, monitor_summary, monitor_table
+
+    for path, option in ((png, "--png"), (contrib_png, "--contributions"),
+                         (heatmap_png, "--heatmap")):
+        check_figure_path(path, option)
+    mon = Monitor.load(monitor_file)
+    res, sel = monitor_table(mon, features, where, tool)
+    summary = monitor_summary(res, sel)
+    summary["contributions"], contrib = contribution_summary(mon, sel, res)
+    figures = [(png, "chart"), (contrib_png, "bar"), (heatmap_png, "heatmap")]
+    if any(path is not None for path, _ in figures):
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from toolwatch.monitor import plot_chart, plot_contributions
+
+        for path, kind in figures:
+            if path is None:
+                continue
+            if kind == "chart":
+                ax = plot_chart(res, train_statistic=mon.train_statistic_,
+                                title=f"tool {sel.tool or '-'}: {mon.chart} chart")
+            else:
+                ax = plot_contributions(contrib, summary["contributions"]["index"], kind=kind)
+            ax.figure.savefig(path, dpi=120, bbox_inches="tight")
+            plt.close(ax.figure)
+            summary["png" if kind == "chart" else f"{kind}_png"] = str(path)
+    if as_json:
+        emit_json(summary)
+        return
+    rows = summary["points"] if points else [summary["points"][i] for i in range(
+        max(0, (res.alarm_index or 0) - res.run_length + 1),
+        (res.alarm_index or -1) + 1)]
+    for p in rows:
+        where_at = " ".join(f"{k} {p[k]}" for k in ("layer", "round", "segment", "time")
+                            if k in p)
+        typer.echo(f"{p['index']:6d}  {where_at:32s}  {p['statistic']:12.5g}  "
+                   f"{'above' if p['above'] else '     '}  run {p['run']}")
+    if res.alarm_index is None:
+        typer.echo(f"no alarm in {len(res.statistic)} samples (limit {res.limit:.4g})")
+    else:
+        at = ", ".join(f"{k} {v}" for k, v in summary["alarm_at"].items())
+        typer.echo(f"ALARM at sample {res.alarm_index} of {len(res.statistic)} ({at}); "
+                   f"limit {res.limit:.4g}, {res.run_length} successive points above")
+    c = summary["contributions"]
+    top = ", ".join(f"{t['feature']} {t['value']:.3g}" for t in c["top"][:5])
+    typer.echo(f"largest contributions to {mon.chart} {c['statistic']:.4g} at sample "
+               f"{c['index']}: {top}")
