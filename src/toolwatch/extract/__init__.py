@@ -1,0 +1,33 @@
+"""Batch feature extraction: many recordings -> one Parquet feature table per feature set.
+
+Each recording is read lazily (:func:`toolwatch.io.read`) and cut into snapshots (those
+of ``Recording.segments``); every snapshot is read once, in a worker of an executor
+(:mod:`toolwatch.parallel`: serial, local processes or a Dask cluster), and goes through
+one or several feature extractors there; the results are written as
+:func:`toolwatch.features.write_features` rows in input order, one table per feature
+set. The same rows come out whichever executor ran them.
+
+Resumable: finished rows are written every ``flush_every`` segments to part files in
+``<output>.parts/`` and merged into ``output`` at the end; a rerun with the same
+configuration skips every (file, segment) already present with status ``"ok"``, so an
+interruption loses at most the work in flight. Failures are rows too: a file that cannot
+be read gets one row with ``segment`` null and the reason in ``error``; a snapshot that
+fails validation or extraction gets its row with ``status="error"``, NaN features and the
+reason, and the batch goes on. What an extractor warns about on a segment (e.g. a
+NOFRF whose Volterra series does not converge) is caught and kept in the row's
+``warnings`` column, then summarised once per kind instead of shown once per segment.
+
+Functions
+---------
+extract_features   -- run a batch (one or several feature sets), return its summary
+ExtractionSummary  -- counts, failures, warnings and timing of one run
+warning_summary    -- one line per warning category of a table's ``warnings`` column
+make_extractor     -- the extractor of a feature-set name ("nofrf", "stats")
+make_executor      -- local processes, a Dask scheduler or a local Dask cluster
+"""
+
+from toolwatch.extract._batch import extract_features, make_executor, make_extractor
+from toolwatch.extract._summary import ExtractionSummary, warning_summary
+
+__all__ = ["ExtractionSummary", "extract_features", "make_executor", "make_extractor",
+           "warning_summary"]
