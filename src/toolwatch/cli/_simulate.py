@@ -20,6 +20,13 @@ def simulate(
     seed: int = typer.Option(0, "--seed", help="Random seed (same seed, same files)."),
     quick: bool = typer.Option(False, "--quick", help="0.25-s snapshots, 6 per round."),
     workers: int = typer.Option(1, "--workers", help="Processes simulating in parallel."),
+    constant_wear: float | None = typer.Option(
+        None, "--constant-wear", metavar="VB_UM",
+        help="Null experiment: flank wear held at VB_UM um for the whole life (every "
+             "nuisance and drift goes on)."),
+    freeze_wear_after: int | None = typer.Option(
+        None, "--freeze-wear-after", metavar="LAYER",
+        help="Counterfactual: the wear follows its curve to the end of LAYER, then stays."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Simulate the milling run-to-failure experiment (physics-based) as TDMS files."""
@@ -38,7 +45,8 @@ def simulate(
         manifest = simulate_experiment(
             out_dir, tools=tools, layers=layers, rounds=rounds, snapshots=snapshots,
             quick=quick, seed=seed, executor=None if workers == 1 else executor,
-            progress=lambda n: bar.advance(task, n))
+            progress=lambda n: bar.advance(task, n), constant_wear_um=constant_wear,
+            freeze_wear_after=freeze_wear_after)
     files = [out_dir / line.split(",")[0] for line in manifest.read_text().splitlines()[1:]]
     summary: dict[str, Any] = {"manifest": str(manifest), "files": len(files),
                "bytes": sum(f.stat().st_size for f in files),

@@ -15,6 +15,8 @@ from typing import Any
 from toolwatch._errors import ToolwatchError
 
 G0 = 9.80665  # standard gravity, m/s^2 (ISO 80000-3)
+ROUNDS_PER_LAYER = 6  # [P]
+LAYERS_PER_TOOL = 6  # [P]
 
 
 @dataclass(frozen=True)
@@ -152,6 +154,12 @@ class MillingConfig:
     snapshot_every_s: float = 5.0  # [P] Sec. III.B
     run_in_s: float = 0.1  # simulated before each snapshot to reach steady state
     seed: int = 0
+    # --- null experiment and counterfactual: the wear held at ``wear_constant_um`` over
+    # the whole life (training layers included), or following its curve to the end of
+    # layer ``wear_freeze_after_layer`` and staying there; every nuisance and drift
+    # (material, coolant, thermal, sensors) goes on. None: the wear curve.
+    wear_constant_um: float | None = None
+    wear_freeze_after_layer: int | None = None
 
     def __post_init__(self) -> None:
         positive = ("rpm", "diameter_mm", "feed_mm_min", "radial_depth_mm",
@@ -178,10 +186,26 @@ class MillingConfig:
         if not isinstance(self.oversample, int) or self.oversample < 1:
             raise ToolwatchError(f"oversample must be a positive integer, got "
                                  f"{self.oversample!r}")
+        self._check_wear_override()
         if self.snapshot_every_s < self.snapshot_s:
             raise ToolwatchError(
                 f"snapshot_every_s ({self.snapshot_every_s}) is shorter than snapshot_s "
                 f"({self.snapshot_s}); snapshots must not overlap")
+
+    def _check_wear_override(self) -> None:
+        vb, layer = self.wear_constant_um, self.wear_freeze_after_layer
+        if vb is not None and layer is not None:
+            raise ToolwatchError(
+                f"give either a constant wear ({vb!r} um) or a freeze layer ({layer!r}), "
+                "not both")
+        if vb is not None and (isinstance(vb, bool) or not isinstance(vb, int | float)
+                               or not math.isfinite(vb) or vb < 0):
+            raise ToolwatchError(f"constant wear must be a finite, non-negative flank "
+                                 f"wear VB in um, got {vb!r}")
+        if layer is not None and (isinstance(layer, bool) or not isinstance(layer, int)
+                                  or not 1 <= layer <= LAYERS_PER_TOOL):
+            raise ToolwatchError(f"freeze layer must be 1..{LAYERS_PER_TOOL} (the layer "
+                                 f"after which the wear stays), got {layer!r}")
 
     # ------------------------------------------------------------------ derived values
     @property

@@ -17,7 +17,7 @@ import numpy as np
 from scipy import signal
 
 from toolwatch._errors import ToolwatchError
-from toolwatch.simulate._config import G0, MillingConfig
+from toolwatch.simulate._config import G0, LAYERS_PER_TOOL, ROUNDS_PER_LAYER, MillingConfig
 from toolwatch.simulate._forces import edge_loads, process_damping, static_forces
 from toolwatch.simulate._kernel import (
     background_forces,
@@ -30,8 +30,6 @@ from toolwatch.simulate._wear import wear_curve
 
 logger = logging.getLogger(__name__)
 
-ROUNDS_PER_LAYER = 6  # [P]
-LAYERS_PER_TOOL = 6  # [P]
 MANIFEST_COLUMNS = ("file", "tool", "layer", "round", "wear_um")
 FORMAT = "toolwatch.simulate/1"
 COOLANT_LIMITS_PCT = (4.0, 8.0)  # a shop keeps the emulsion within these [11]
@@ -130,8 +128,7 @@ def round_conditions(config: MillingConfig, tool: int, layer: int, rnd: int,
     done = (layer - 1) * ROUNDS_PER_LAYER + (rnd - 1)
     mid = (np.arange(snapshots) * config.snapshot_every_s + 0.5 * config.snapshot_s)
     frac = mid / (snapshots * config.snapshot_every_s)
-    vb = wear_curve(tool, done + frac, seed)
-    vb_end = float(wear_curve(tool, done + 1.0, seed))
+    vb, vb_end = _wear(config, tool, done + frac, done + 1.0, seed)
     runout = config.runout_um * np.random.default_rng([seed, 104, tool]).standard_normal(
         config.flutes)
     sens_rng = np.random.default_rng([seed, 105])
@@ -140,6 +137,19 @@ def round_conditions(config: MillingConfig, tool: int, layer: int, rnd: int,
             config.base_sensitivity_mv_g * (1.0 + tol[1]))
     return RoundConditions(workpiece, material, conc, material * coolant, vb, vb_end,
                            runout, sens)
+
+
+def _wear(config: MillingConfig, tool: int, s: np.ndarray, s_end: float, seed: int
+          ) -> tuple[np.ndarray, float]:
+    """Wear at the snapshots (``s`` round cuts done) and after the round: the curve, held
+    constant (``wear_constant_um``) or frozen after a layer (``wear_freeze_after_layer``)."""
+    if config.wear_constant_um is not None:
+        return np.full(s.shape, float(config.wear_constant_um)), float(config.wear_constant_um)
+    if config.wear_freeze_after_layer is not None:
+        top = float(config.wear_freeze_after_layer * ROUNDS_PER_LAYER)
+        s = np.minimum(s, top)
+        s_end = min(s_end, top)
+    return wear_curve(tool, s, seed), float(wear_curve(tool, s_end, seed))
 
 
 def _speed_jitter(config: MillingConfig, n: int, dt: float,
@@ -296,6 +306,8 @@ def _simulate_counts(config: MillingConfig, tool: int, layer: int, rnd: int,
         "base_sensitivity_mv_g": cond.sensitivity_mv_g[1],
         "lsb_v": lsb,
         "peak_force_n": f_peak,
+        "wear_constant_um": config.wear_constant_um,
+        "wear_freeze_after_layer": config.wear_freeze_after_layer,
         "config_hash": config.config_hash(),
     }
     return cu, cy, lsb, meta
@@ -357,7 +369,8 @@ def write_round_tdms(path: Path, cu: np.ndarray, cy: np.ndarray, lsb: float,
     """Write one round cut as an NI DAQmx-style TDMS file (int32 counts + scaling)."""
     from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
 
-    root = RootObject(properties={k: _tdms_value(v) for k, v in meta.items()})
+    root = RootObject(properties={k: _tdms_value(v) for k, v in meta.items()
+                                  if v is not None})
     group = GroupObject("accel", properties={"snapshot_length_s": meta["snapshot_length_s"]})
     channels = []
     for name, counts, sens in (("spindle", cu, meta["spindle_sensitivity_mv_g"]),
@@ -415,6 +428,7 @@ def simulate_experiment(
     snapshots: int = 30, quick: bool = False, executor: _Mapper | None = None,
     config: MillingConfig | None = None, seed: int | None = None,
     progress: Callable[[int], None] | None = None,
+    constant_wear_um: float | None = None, freeze_wear_after: int | None = None,
 ) -> Path:
     """Simulate the run-to-failure experiment; write one TDMS file per round cut.
 
@@ -437,6 +451,12 @@ def simulate_experiment(
         Default ``config.seed``.
     progress : callable, optional
         Called with the number of round cuts just finished.
+    constant_wear_um : float, optional
+        Null experiment: the wear held at this VB (um) over the whole life, every
+        nuisance and drift going on (sets ``config.wear_constant_um``).
+    freeze_wear_after : int, optional
+        Counterfactual: the wear follows its curve to the end of this layer (1..layers)
+        and then stays (sets ``config.wear_freeze_after_layer``).
 
     Returns
     -------
@@ -455,6 +475,19 @@ def simulate_experiment(
         if not isinstance(value, int) or value < 1 or (top is not None and value > top):
             limit = f"1..{top}" if top else "a positive integer"
             raise ToolwatchError(f"{name} must be {limit}, got {value!r}")
+    if constant_wear_um is not None and freeze_wear_after is not None:
+        raise ToolwatchError(
+            f"give either a constant wear ({constant_wear_um!r} um) or a freeze layer "
+            f"({freeze_wear_after!r}), not both")
+    if freeze_wear_after is not None and (
+            isinstance(freeze_wear_after, bool) or not isinstance(freeze_wear_after, int)
+            or not 1 <= freeze_wear_after <= layers):
+        raise ToolwatchError(f"freeze layer must be 1..{layers} (the layers of the "
+                             f"experiment), got {freeze_wear_after!r}")
+    if constant_wear_um is not None:
+        config = config.replace(wear_constant_um=constant_wear_um)
+    if freeze_wear_after is not None:
+        config = config.replace(wear_freeze_after_layer=freeze_wear_after)
     if quick:
         config = config.replace(snapshot_s=0.25)
         snapshots = min(snapshots, 6)
