@@ -99,3 +99,45 @@ def test_cli_constant_and_frozen_wear(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1
         assert re.search(reason, err), err
+
+
+def test_cache_key_covers_version_and_source(tmp_path, monkeypatch):
+    import hashlib
+
+    from toolwatch.simulate import _config
+
+    cfg = MillingConfig()
+    key = cfg.config_hash()
+    # the source hash recomputed here from the files themselves
+    folder = tmp_path / "simulate"
+    folder.mkdir()
+    digest = hashlib.sha256()
+    for path in sorted(_config.Path(_config.__file__).parent.glob("*.py")):
+        (folder / path.name).write_bytes(path.read_bytes())
+        digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    assert _config.source_hash() == digest.hexdigest() == _config.source_hash(folder)
+    # a modified wear law (one changed constant in the source) is a different simulator
+    wear = folder / "_wear.py"
+    wear.write_text(wear.read_text() + "\nACCEL_POWER = 5.0\n")
+    changed = _config.source_hash(folder)
+    assert changed != digest.hexdigest()
+    monkeypatch.setattr(_config, "_package_source_hash", lambda: changed)
+    assert cfg.config_hash() != key
+    monkeypatch.undo()
+    assert cfg.config_hash() == key
+    monkeypatch.setattr(_config, "SIMULATOR_VERSION", _config.SIMULATOR_VERSION + 1)
+    assert cfg.config_hash() != key
+
+
+def test_a_changed_law_does_not_reuse_the_cache(tmp_path, monkeypatch):
+    from nptdms import TdmsFile
+
+    from toolwatch.simulate import _config
+
+    simulate_experiment(tmp_path, tools=1, layers=1, rounds=1, snapshots=1, quick=True)
+    path = tmp_path / "T1_L1_R1.tdms"
+    before = TdmsFile.read(path).properties["config_hash"]
+    monkeypatch.setattr(_config, "_package_source_hash", lambda: "another simulator")
+    simulate_experiment(tmp_path, tools=1, layers=1, rounds=1, snapshots=1, quick=True)
+    after = TdmsFile.read(path).properties["config_hash"]
+    assert after != before and after == MillingConfig(snapshot_s=0.25).config_hash()

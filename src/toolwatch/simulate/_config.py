@@ -6,17 +6,52 @@ Numbered sources are listed in ``docs/simulator.md``; "[P]" is the paper
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
 from typing import Any
 
 from toolwatch._errors import ToolwatchError
 
 G0 = 9.80665  # standard gravity, m/s^2 (ISO 80000-3)
+# Version of the simulator's laws (forces, wear, structure, nuisances): bumped by hand
+# when a law changes. The cache key also holds a hash of the package's source, so an
+# edit that forgets the bump still misses the cache.
+SIMULATOR_VERSION = 2
 ROUNDS_PER_LAYER = 6  # [P]
 LAYERS_PER_TOOL = 6  # [P]
+
+
+def source_hash(folder: str | Path | None = None) -> str:
+    """SHA-256 of the simulator's source: every ``*.py`` file of ``folder`` by name.
+
+    Parameters
+    ----------
+    folder : path, optional
+        Default: this package (``toolwatch.simulate``).
+
+    Returns
+    -------
+    str
+        Hex digest over the file names and their bytes, in sorted name order.
+    """
+    if folder is None:
+        return _package_source_hash()
+    digest = hashlib.sha256()
+    for path in sorted(Path(folder).glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(b"\0")
+        digest.update(path.read_bytes())
+        digest.update(b"\0")
+    return digest.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def _package_source_hash() -> str:
+    return source_hash(Path(__file__).parent)
 
 
 @dataclass(frozen=True)
@@ -249,6 +284,13 @@ class MillingConfig:
         return asdict(self)
 
     def config_hash(self) -> str:
-        """Short SHA-256 of the configuration (the file cache key)."""
-        text = json.dumps(self.to_dict(), sort_keys=True, default=list)
+        """Short SHA-256 of every parameter and law (the file cache key).
+
+        Covers all fields, ``SIMULATOR_VERSION`` and :func:`source_hash` of the
+        simulator's package, so a changed parameter, law or line of the simulator never
+        reuses files simulated before.
+        """
+        key = {"config": self.to_dict(), "version": SIMULATOR_VERSION,
+               "source": source_hash()}
+        text = json.dumps(key, sort_keys=True, default=list)
         return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -17,7 +17,13 @@ import numpy as np
 from scipy import signal
 
 from toolwatch._errors import ToolwatchError
-from toolwatch.simulate._config import G0, LAYERS_PER_TOOL, ROUNDS_PER_LAYER, MillingConfig
+from toolwatch.simulate._config import (
+    G0,
+    LAYERS_PER_TOOL,
+    ROUNDS_PER_LAYER,
+    SIMULATOR_VERSION,
+    MillingConfig,
+)
 from toolwatch.simulate._forces import edge_loads, process_damping, static_forces
 from toolwatch.simulate._kernel import (
     background_forces,
@@ -309,6 +315,7 @@ def _simulate_counts(config: MillingConfig, tool: int, layer: int, rnd: int,
         "wear_constant_um": config.wear_constant_um,
         "wear_freeze_after_layer": config.wear_freeze_after_layer,
         "config_hash": config.config_hash(),
+        "simulator_version": SIMULATOR_VERSION,
     }
     return cu, cy, lsb, meta
 
