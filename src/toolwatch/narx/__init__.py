@@ -19,6 +19,12 @@ information_criterion -- AIC, BIC, FPE from the error-to-signal ratio
 ridge           -- (WᵀW + λI)⁻¹Wᵀy, Eq. 5
 search_lambda   -- λ by differential evolution: stable, robust, accurate
 
+Fixed structure
+---------------
+ModelStructure  -- a term set without coefficients, selected once for many segments (JSON)
+select_structure_pooled -- FROLS on the pooled regression of several segments
+fit_structure   -- coefficients of a fixed term set on one segment (ridge, λ search)
+
 Model
 -----
 NarxModel -- terms, coefficients, ERR, λ; predict, simulate, poles, summary, JSON round trip
@@ -55,19 +61,28 @@ from toolwatch.narx._frols import (
     information_criterion,
 )
 from toolwatch.narx._model import FORMAT, NarxModel, Term
+from toolwatch.narx._structure import (
+    STRUCTURE_FORMAT,
+    ModelStructure,
+    fit_structure,
+    select_structure_pooled,
+)
 
 __all__ = [
     "CRITERIA",
     "FORMAT",
+    "STRUCTURE_FORMAT",
     "BatchItem",
     "FrolsResult",
     "LambdaSearch",
+    "ModelStructure",
     "NarxModel",
     "Term",
     "build_dictionary",
     "candidate_terms",
     "dictionary_columns",
     "dictionary_gram",
+    "fit_structure",
     "frols",
     "frols_signals",
     "identify",
@@ -77,4 +92,5 @@ __all__ = [
     "n_candidates",
     "ridge",
     "search_lambda",
+    "select_structure_pooled",
 ]
