@@ -275,7 +275,7 @@ def test_convergence_of_an_odd_system_bridges_the_zero_even_orders():
     a1, a2 = resonant_ar(0.9)
     model = NarxModel([Term((1,)), Term((2,)), Term((), (1,)), Term((1, 1, 1))],
                       [a1, a2, 1.0, 0.05], fs=FS)
-    small = nofrf(model, Excitation.paper(FS).scaled(1e-3), orders=5)
+    small = nofrf(model, Excitation.paper(FS).scaled(1e-3), orders=5, check_orders=5)
     ys = [o.y_n for o in small.orders]
     assert not np.any(ys[1]) and not np.any(ys[3]) and np.any(ys[4])
     norm = [np.linalg.norm(y) for y in ys]
@@ -286,7 +286,8 @@ def test_convergence_of_an_odd_system_bridges_the_zero_even_orders():
     scale = 1.2 / rate  # go just past divergence
     with pytest.warns(NofrfConvergenceWarning,
                       match=r"\(\|\|y_3\|\| / \|\|y_1\|\|\)\^\(1/2\) \(order 2 is zero\) = 1.2 "):
-        big = nofrf(model, Excitation.paper(FS).scaled(1e-3 * scale), orders=5)
+        big = nofrf(model, Excitation.paper(FS).scaled(1e-3 * scale), orders=5,
+                    check_orders=5)
     assert not big.converges
     np.testing.assert_allclose(big.convergence_ratios, scale * small.convergence_ratios,
                                rtol=1e-9)

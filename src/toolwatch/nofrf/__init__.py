@@ -17,6 +17,9 @@ NofrfOrder        -- one order of a result
 nofrf_features    -- |G_1..G_N| over the bands as one vector with labels (Sec. II.C)
 frequency_label   -- the feature name "G<n>@<f>Hz"
 write_nofrf       -- a result to .json or .csv
+volterra_check    -- the series at another amplitude: growth rate per order, residual
+                     against the model's own simulated response
+VolterraCheck     -- its result
 NofrfConvergenceWarning -- ||y_{n+1}|| >= ||y_n||: the series diverges at this amplitude
 NofrfTruncationWarning  -- y_n has not died out by the end of the padded record
 
@@ -25,6 +28,7 @@ Plots
 plot_nofrf        -- |G_1..G_N| against frequency, like the paper's Fig. 3
 """
 
+from toolwatch.nofrf._convergence import VolterraCheck, volterra_check
 from toolwatch.nofrf._excitation import (
     PAPER_AMPLITUDE,
     PAPER_BAND,
@@ -35,6 +39,7 @@ from toolwatch.nofrf._excitation import (
 from toolwatch.nofrf._gales import gales
 from toolwatch.nofrf._nofrf import (
     DEFAULT_THRESHOLD,
+    EXTRA_CHECK_ORDERS,
     TAIL_TOLERANCE,
     NofrfConvergenceWarning,
     NofrfOrder,
@@ -50,6 +55,7 @@ from toolwatch.nofrf._plot import plot_nofrf
 
 __all__ = [
     "DEFAULT_THRESHOLD",
+    "EXTRA_CHECK_ORDERS",
     "PAPER_AMPLITUDE",
     "PAPER_BAND",
     "PAPER_DURATION",
@@ -61,10 +67,12 @@ __all__ = [
     "NofrfResult",
     "NofrfTruncationWarning",
     "TAIL_TOLERANCE",
+    "VolterraCheck",
     "frequency_label",
     "gales",
     "nofrf",
     "nofrf_features",
     "plot_nofrf",
+    "volterra_check",
     "write_nofrf",
 ]

@@ -18,10 +18,12 @@ from scipy import fft
 from toolwatch._errors import DataError, ModelError, ToolwatchError
 from toolwatch.narx import NarxModel
 from toolwatch.nofrf._excitation import Excitation
-from toolwatch.nofrf._gales import check_gale_model, check_orders, gale_orders
+from toolwatch.nofrf._gales import check_gale_model, gale_orders
+from toolwatch.nofrf._gales import check_orders as _check_orders
 
 __all__ = [
     "DEFAULT_THRESHOLD",
+    "EXTRA_CHECK_ORDERS",
     "TAIL_TOLERANCE",
     "NofrfConvergenceWarning",
     "NofrfOrder",
@@ -38,6 +40,8 @@ logger = logging.getLogger(__name__)
 
 #: Relative spectral energy ``|U_n| / max |U_n|`` above which a bin belongs to Ω_n.
 DEFAULT_THRESHOLD = 1e-3
+#: Orders beyond the highest NOFRF that the convergence check runs by default.
+EXTRA_CHECK_ORDERS = 2
 #: Largest ``max |y_n|`` over the last 1 % of the padded record, relative to its peak, that
 #: passes without a :class:`NofrfTruncationWarning`.
 TAIL_TOLERANCE = 1e-6
@@ -115,12 +119,16 @@ class NofrfResult:
         The input ``u*`` and its FFT grid.
     bands : str
         ``"characteristic"`` (``n [f1, f2]``), ``"full"`` (Ω_n) or ``"custom"``.
-    convergence_ratios : ndarray, shape (N - 1,)
-        ``||y_{n+1}||_2 / ||y_n||_2`` for n = 1..N-1; a ratio >= 1 means the series is not
-        converging at this excitation amplitude. Where ``y_n = 0`` (the even orders of an
-        odd system) the entry is the rate per order from the nearest lower non-zero order,
-        ``(||y_{n+1}|| / ||y_k||)^(1/(n+1-k))``, so that every entry scales with the
-        amplitude.
+    convergence_ratios : ndarray, shape (K - 1,)
+        ``||y_{n+1}||_2 / ||y_n||_2`` for n = 1..K-1, where ``K >= N`` is the plan's
+        ``check_orders`` (default ``N + 2``: two orders beyond the highest NOFRF, so a
+        series whose terms only start growing above order ``N`` is caught); a ratio >= 1
+        means the series is not converging at this excitation amplitude. Where
+        ``y_n = 0`` (the even orders of an odd system) the entry is the rate per order
+        from the nearest lower non-zero order, ``(||y_{n+1}|| / ||y_k||)^(1/(n+1-k))``,
+        so that every entry scales with the amplitude.
+    norms : ndarray, shape (K,)
+        ``||y_n||_2`` for n = 1..K (orders above ``N`` are computed for this check only).
     tail_ratios : ndarray, shape (N,)
         ``max |y_n|`` over the last 1 % of the padded record over ``max |y_n|`` (0 where
         ``y_n = 0``): what of the response the DFT cuts off, about the relative error it
@@ -131,6 +139,7 @@ class NofrfResult:
     excitation: Excitation
     bands: str
     convergence_ratios: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    norms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     tail_ratios: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __getitem__(self, n: int) -> NofrfOrder:
@@ -176,6 +185,7 @@ class NofrfResult:
             "n_samples": ex.n_samples, "n_fft": ex.n_fft, "zero_padding": ex.zero_padding,
             "resolution": ex.resolution, "bands": self.bands,
             "convergence_ratios": self.convergence_ratios.tolist(),
+            "convergence_orders": int(len(self.norms)),
             "converges": self.converges, "tail_ratios": self.tail_ratios.tolist(),
             "orders": [],
         }
@@ -275,6 +285,9 @@ class NofrfPlan:
         ``(lo, hi)`` band in Hz per order.
     threshold : float
         Relative energy threshold of Ω_n (default 1e-3).
+    check_orders : int, optional
+        Highest order ``K >= N`` whose output enters the convergence check (default
+        ``N + 2``); orders above ``N`` are run through the GALEs for their norms only.
     """
 
     def __init__(
@@ -283,12 +296,18 @@ class NofrfPlan:
         orders: int = 3,
         bands: str | Sequence[tuple[float, float]] = "characteristic",
         threshold: float = DEFAULT_THRESHOLD,
+        check_orders: int | None = None,
     ) -> None:
         if not isinstance(excitation, Excitation):
             raise DataError(f"expected an Excitation, got {type(excitation).__name__}; build "
                             "one with Excitation.paper(fs), Excitation.sinc or from_array")
         self.excitation = excitation
-        self.max_order = check_orders(orders)
+        self.max_order = _check_orders(orders)
+        self.check_order = (self.max_order + EXTRA_CHECK_ORDERS if check_orders is None
+                            else _check_orders(check_orders))
+        if self.check_order < self.max_order:
+            raise DataError(f"check_orders must be >= orders ({self.max_order}), got "
+                            f"{check_orders}; the check covers every NOFRF order")
         threshold = float(threshold)
         if not (math.isfinite(threshold) and 0 < threshold < 1):
             raise ToolwatchError(f"threshold must be in (0, 1), got {threshold}")
@@ -370,8 +389,12 @@ class NofrfPlan:
     def labels(self) -> list[str]:
         return [frequency_label(n + 1, f) for n, fr in enumerate(self.freqs) for f in fr]
 
-    def evaluate(self, model: NarxModel) -> NofrfResult:
-        """NOFRFs of ``model`` at this plan's excitation (Eq. 10)."""
+    def evaluate(self, model: NarxModel, *, warn: bool = True) -> NofrfResult:
+        """NOFRFs of ``model`` at this plan's excitation (Eq. 10).
+
+        ``warn=False``: no :class:`NofrfConvergenceWarning` (for a caller that checks the
+        convergence at another amplitude, :func:`volterra_check`).
+        """
         model = check_gale_model(model)
         ex = self.excitation
         if abs(model.fs - ex.fs) > 1e-9 * ex.fs:
@@ -379,7 +402,8 @@ class NofrfPlan:
                 f"the model runs at {model.fs:g} Hz but the excitation is sampled at {ex.fs:g} "
                 "Hz; build the excitation at the model rate, e.g. Excitation.paper(model.fs)"
             )
-        y_orders = gale_orders(model, self.u, self.max_order, self._u_products)
+        all_orders = gale_orders(model, self.u, self.check_order, self._u_products)
+        y_orders = all_orders[:self.max_order]
         results = []
         for n, y_n in enumerate(y_orders, start=1):
             idx = self.index[n - 1]
@@ -388,10 +412,10 @@ class NofrfPlan:
                 order=n, freqs=self.freqs[n - 1], G=y_spec / self.u_spectra[n - 1], y_n=y_n,
                 band=self.band_of[n - 1], energy=self.energy[n - 1], threshold=self.threshold,
             ))
-        norms = np.sqrt([np.einsum("i,i->", y, y) for y in y_orders])  # no BLAS call
+        norms = np.sqrt([np.einsum("i,i->", y, y) for y in all_orders])  # no BLAS call
         ratios, below = _convergence_ratios(norms)
         growing = np.flatnonzero(ratios >= 1.0)
-        if growing.size:
+        if growing.size and warn:
             n = int(growing[0]) + 1
             k = int(below[n - 1])
             zero = f"order {n} is zero" if k + 1 == n else f"orders {k + 1}..{n} are zero"
@@ -414,7 +438,7 @@ class NofrfPlan:
                 NofrfTruncationWarning, stacklevel=2,
             )
         return NofrfResult(orders=results, excitation=ex, bands=self.bands,
-                           convergence_ratios=ratios, tail_ratios=tails)
+                           convergence_ratios=ratios, norms=norms, tail_ratios=tails)
 
 
 def nofrf(
@@ -424,6 +448,7 @@ def nofrf(
     *,
     bands: str | Sequence[tuple[float, float]] = "characteristic",
     threshold: float = DEFAULT_THRESHOLD,
+    check_orders: int | None = None,
 ) -> NofrfResult:
     """Nonlinear output frequency response functions of a NARX model by the GALEs.
 
@@ -441,6 +466,8 @@ def nofrf(
         (every bin where ``(u*)^n`` has energy above ``threshold``), or one band per order.
     threshold : float
         Ω_n holds the bins with ``|F[(u*)^n]| >= threshold * max |F[(u*)^n]|``.
+    check_orders : int, optional
+        Highest order of the convergence check, default ``orders + 2``.
 
     Returns
     -------
@@ -477,7 +504,7 @@ def nofrf(
     """
     if excitation is None:
         excitation = Excitation.paper(check_gale_model(model).fs)
-    return NofrfPlan(excitation, orders, bands, threshold).evaluate(model)
+    return NofrfPlan(excitation, orders, bands, threshold, check_orders).evaluate(model)
 
 
 def write_nofrf(result: NofrfResult, path: str | Path) -> Path:
