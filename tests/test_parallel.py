@@ -91,6 +91,17 @@ def test_process_workers_use_one_blas_thread(process_executor):
     assert list(process_executor.map(_blas_threads, [0, 1])) == [[1], [1]]
 
 
+def test_dask_workers_use_one_blas_thread():
+    import dask
+    import distributed  # noqa: F401 - loads its configuration
+
+    # Dask's nanny sets OMP/OPENBLAS_NUM_THREADS=1 for the processes it spawns; without
+    # that, only toolwatch's worker plugin caps the workers' pools
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": {}}), \
+            DaskExecutor(n_workers=1, processes=True) as ex:
+        assert list(ex.map(_blas_threads, [0, 1])) == [[1], [1]]
+
+
 def test_executor_reusable_across_maps(process_executor):
     assert list(process_executor.map(abs, [-1, -2])) == [1, 2]
     assert list(process_executor.map(abs, [-3])) == [3]

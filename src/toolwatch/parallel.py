@@ -317,6 +317,12 @@ class DaskExecutor(Executor):
         process (faster to start; the GIL then limits pure-Python work).
     threads_per_worker : int
         Local cluster only: threads per worker (default 1, one segment at a time).
+    blas_threads : int or None
+        Threads each worker process's BLAS/OpenMP libraries may use (default 1, through
+        threadpoolctl, as for :class:`ProcessExecutor`), installed on every worker by a
+        worker plugin. None leaves the workers' own settings. With ``processes=False``
+        the workers are threads of this process and share its libraries: nothing is
+        capped then.
     timeout : float
         Seconds to wait for the scheduler at ``address``.
 
@@ -334,10 +340,12 @@ class DaskExecutor(Executor):
         processes: bool = True,
         threads_per_worker: int = 1,
         timeout: float = 10.0,
+        blas_threads: int | None = 1,
     ) -> None:
         from distributed import Client, LocalCluster
 
         self.address = address
+        self.blas_threads = blas_threads
         self._cluster: Any = None
         if address is None:
             workers = _check_n_workers(n_workers)
@@ -360,6 +368,10 @@ class DaskExecutor(Executor):
                     f"cannot reach the Dask scheduler at {address} ({exc}); "
                     "start it with `dask scheduler` or check the address"
                 ) from exc
+        if blas_threads is not None and (address is not None or processes):
+            from toolwatch._dask_plugins import BlasCap
+
+            self.client.register_plugin(BlasCap(blas_threads), name=BlasCap.name)
         info = self.client.scheduler_info()
         threads = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values())
         self.n_workers = max(1, threads)
