@@ -24,10 +24,12 @@ ExtractionSummary  -- counts, failures, warnings and timing of one run
 warning_summary    -- one line per warning category of a table's ``warnings`` column
 make_extractor     -- the extractor of a feature-set name ("nofrf", "stats")
 make_executor      -- local processes, a Dask scheduler or a local Dask cluster
+channel_properties -- the two channels' file properties and units, as extractors take them
 """
 
 from toolwatch.extract._batch import extract_features, make_executor, make_extractor
 from toolwatch.extract._summary import ExtractionSummary, warning_summary
+from toolwatch.extract._worker import channel_properties
 
-__all__ = ["ExtractionSummary", "extract_features", "make_executor", "make_extractor",
-           "warning_summary"]
+__all__ = ["ExtractionSummary", "channel_properties", "extract_features", "make_executor",
+           "make_extractor", "warning_summary"]

@@ -26,6 +26,8 @@ class _Table:
         self.output = output
         self.parts = output.with_name(output.name + ".parts")
         self.names = list(extractor.names)
+        #: per-segment values the extractor reports (extract_info), as extra columns
+        self.info_columns = [str(c) for c in getattr(extractor, "info_columns", [])]
         self.config = extractor.to_config()
         self.extraction = extraction
         self.files = files
@@ -126,8 +128,11 @@ class _Table:
                             "round": meta.get("round"), "segment": segment, "time": time_s,
                             "wear": meta.get("wear", math.nan), "file": file,
                             "status": "ok" if error is None else "error", "error": error,
-                            "warnings": outcome.warnings})
-        meta_frame = pd.DataFrame(records, columns=[*META_COLUMNS, "warnings"])
+                            "warnings": outcome.warnings,
+                            **{c: float((outcome.info or {}).get(c, math.nan))
+                               for c in self.info_columns}})
+        meta_frame = pd.DataFrame(records,
+                                  columns=[*META_COLUMNS, "warnings", *self.info_columns])
         return _with_warnings(meta_frame), X
 
     def merge(self) -> tuple[pd.DataFrame, np.ndarray]:

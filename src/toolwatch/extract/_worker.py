@@ -54,6 +54,7 @@ class _Outcome:
     features: np.ndarray | None
     error: str | None
     warnings: str | None = None
+    info: dict[str, float] | None = None  # per-segment values of extract_info
 
 
 @dataclass(frozen=True)
@@ -132,19 +133,36 @@ def _warning_text(caught: Sequence[warnings.WarningMessage]) -> str | None:
     return "\n".join(lines) if lines else None
 
 
-def _extract_one(extractor: FeatureExtractor, seg: Segment) -> _Outcome:
-    """One feature set of one valid snapshot, its warnings recorded rather than shown."""
+def channel_properties(rec: Any) -> dict[str, dict[str, Any]]:
+    """``{"u": {...}, "y": {...}}``: the two channels' file properties and ``"unit"``."""
+    props = rec.metadata.get("channel_properties", {})
+    return {key: {**dict(props.get(name, {})), "unit": rec.units.get(name, "")}
+            for key, name in zip(("u", "y"), rec.channels, strict=True)}
+
+
+def _extract_one(extractor: FeatureExtractor, seg: Segment,
+                 props: Mapping[str, Mapping[str, Any]] | None = None) -> _Outcome:
+    """One feature set of one valid snapshot, its warnings recorded rather than shown.
+
+    An extractor with ``extract_info`` (the NOFRF extractor) gets the channels'
+    properties (for a metadata scaling) and reports per-segment values for the table.
+    """
+    info: dict[str, float] | None = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            x = np.asarray(extractor.extract(seg.u, seg.y, seg.fs), dtype=float).reshape(-1)
+            if hasattr(extractor, "extract_info"):
+                raw, info = extractor.extract_info(seg.u, seg.y, seg.fs, props)
+            else:
+                raw = extractor.extract(seg.u, seg.y, seg.fs)
+            x = np.asarray(raw, dtype=float).reshape(-1)
         except ToolwatchError as exc:
             return _Outcome(None, _one_line(str(exc)), _warning_text(caught))
         except Exception as exc:  # noqa: BLE001 - recorded per segment; the batch goes on
             logger.debug("segment %d failed", seg.index, exc_info=True)
             return _Outcome(None, _one_line(f"{type(exc).__name__}: {exc}"),
                             _warning_text(caught))
-    return _Outcome(x, None, _warning_text(caught))
+    return _Outcome(x, None, _warning_text(caught), info)
 
 
 def _extract_segment(shared: _SharedExtractors, spec: _ReadSpec, task: _Task) -> _Result:
@@ -162,7 +180,8 @@ def _extract_segment(shared: _SharedExtractors, spec: _ReadSpec, task: _Task) ->
             problem = _one_line("; ".join(seg.problems))
             outcomes = dict.fromkeys(task.sets, _Outcome(None, problem))
         else:
-            outcomes = {name: _extract_one(shared.extractors[name], seg)
+            props = channel_properties(rec)
+            outcomes = {name: _extract_one(shared.extractors[name], seg, props)
                         for name in task.sets}
     finally:
         if task.last:

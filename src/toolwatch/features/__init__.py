@@ -6,6 +6,9 @@ FeatureExtractor      -- the interface (names, extract(u, y, fs), to_config)
 SignalStatsExtractor  -- the paper's 8 signal statistics of one vibration signal
 NofrfExtractor        -- the paper's NOFRF features: preprocess -> identify -> GALEs -> |G_n|
 from_config           -- build any extractor from its to_config() dict (by "kind")
+select_structure      -- one NARX term set per tool life, from its training segments
+channel_scale         -- the factors a channel scaling divides the input and output by
+band_level            -- RMS of a signal over a band (the operating-point level)
 signal_statistics     -- those statistics of one array
 
 Feature tables
@@ -17,15 +20,18 @@ META_COLUMNS          -- the metadata columns of every table
 """
 
 from toolwatch.features._base import FeatureExtractor, from_config
-from toolwatch.features._nofrf import NofrfExtractor
+from toolwatch.features._nofrf import INFO_COLUMNS, NofrfExtractor
 from toolwatch.features._stats import STAT_NAMES, SignalStatsExtractor, signal_statistics
+from toolwatch.features._structure import select_structure
 from toolwatch.features._table import (
     META_COLUMNS,
     read_features,
     read_features_config,
     write_features,
 )
+from toolwatch.features._units import band_level, channel_scale
 
 __all__ = ["STAT_NAMES", "FeatureExtractor", "SignalStatsExtractor", "signal_statistics"]
-__all__ += ["NofrfExtractor", "from_config"]
+__all__ += ["INFO_COLUMNS", "NofrfExtractor", "band_level", "channel_scale", "from_config",
+            "select_structure"]
 __all__ += ["META_COLUMNS", "read_features", "read_features_config", "write_features"]

@@ -11,7 +11,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from toolwatch.features import FeatureExtractor, read_features
+from toolwatch._errors import DataError
+from toolwatch.features import FeatureExtractor, NofrfExtractor, read_features
+from toolwatch.narx import ModelStructure
 from toolwatch.study._manifest import round_label
 
 logger = logging.getLogger(__name__)
@@ -41,6 +43,8 @@ def extract_features(
     fs: float | None = None,
     executor: Any = None,
     progress: Callable[[str, int, int], None] | None = None,
+    train_where: str | None = None,
+    structures: Mapping[str, Mapping[str, ModelStructure]] | None = None,
 ) -> tuple[dict[str, pd.DataFrame], list[str], dict[str, float], list[str]]:
     """Feature table of every feature set over all round cuts of ``manifest``.
 
@@ -68,6 +72,13 @@ def extract_features(
         Runs the extraction; serial in this process by default.
     progress : callable, optional
         ``progress(stage, done, total)`` in snapshots, stage ``"features (<sets>)"``.
+    train_where : str, optional
+        The study's training condition. Needed for a NOFRF extractor with
+        ``structure="life"`` and no terms yet: each tool's terms are selected from that
+        tool's training segments (:func:`select_tool_structures`) before its snapshots
+        are extracted, one batch table ``features_<set>_<tool>.parquet`` per tool.
+    structures : mapping, optional
+        ``{set: {tool: ModelStructure}}`` already selected (skips the selection).
 
     Returns
     -------
@@ -83,6 +94,9 @@ def extract_features(
         about (:func:`toolwatch.extract.warning_summary`), e.g. ``"nofrf features: 1987 of
         3240 segments: Volterra series not converging at the excitation amplitude, ratio
         up to 1.9e+03"``.
+
+    With per-life structures, each such table's ``attrs["structures"]`` holds
+    ``{tool: ModelStructure.to_dict()}``.
     """
     from toolwatch.extract import extract_features as batch_extract
 
@@ -101,17 +115,44 @@ def extract_features(
     with tempfile.TemporaryDirectory(prefix="toolwatch-study-") as tmp:
         folder = Path(work_dir) if work_dir is not None else Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        outputs = {name: folder / f"features_{name}.parquet" for name in extractors}
-        summaries = batch_extract(files, outputs, dict(extractors), channels=channels, fs=fs,
-                                  length=length, every=every, executor=executor,
-                                  progress=_progress, file_meta=file_meta)
-        for name, summary in summaries.items():
-            meta, x, names = read_features(summary.output)
-            table, set_gaps = _study_table(meta, x, names, manifest, name)
-            tables[name] = table
-            gaps += set_gaps
-            warned += [f"{name} features: {line}" for line in summary.warnings]
-    seconds = {"features": max((s.elapsed for s in summaries.values()), default=0.0)}
+        life = [n for n, ex in extractors.items() if _needs_structure(ex)]
+        chosen: dict[str, dict[str, ModelStructure]] = {}
+        if life:
+            chosen = _structures_for(manifest, extractors, life, structures, train_where,
+                                     length=length, every=every, channels=channels, fs=fs)
+        plain = {n: ex for n, ex in extractors.items() if n not in life}
+        runs: list[tuple[list[str], dict[str, Path], dict[str, FeatureExtractor],
+                         pd.DataFrame]] = []
+        if plain:
+            runs.append((files, {n: folder / f"features_{n}.parquet" for n in plain}, plain,
+                         manifest))
+        for tool in dict.fromkeys(manifest["tool"]) if life else ():
+            mine = manifest[manifest["tool"] == tool]
+            tag = _file_tag(str(tool))
+            runs.append((list(mine["file"]),
+                         {n: folder / f"features_{n}_{tag}.parquet" for n in life},
+                         {n: _with(extractors[n], chosen[n][str(tool)]) for n in life}, mine))
+        parts: dict[str, list[pd.DataFrame]] = {}
+        elapsed = 0.0
+        for run_files, outputs, run_extractors, run_manifest in runs:
+            summaries = batch_extract(run_files, outputs, run_extractors, channels=channels,
+                                      fs=fs, length=length, every=every, executor=executor,
+                                      progress=_progress, file_meta=file_meta)
+            elapsed += max((s.elapsed for s in summaries.values()), default=0.0)
+            for name, summary in summaries.items():
+                meta, x, names = read_features(summary.output)
+                table, set_gaps = _study_table(meta, x, names, run_manifest, name)
+                parts.setdefault(name, []).append(table)
+                gaps += set_gaps
+                warned += [f"{name} features: {line}" for line in summary.warnings]
+        for name in extractors:
+            table = pd.concat(parts[name], ignore_index=True)
+            table = table.sort_values(["tool", "layer", "round", "segment"], kind="stable")
+            tables[name] = table.reset_index(drop=True)
+            if name in life:
+                tables[name].attrs["structures"] = {t: st.to_dict()
+                                                    for t, st in chosen[name].items()}
+    seconds = {"features": elapsed}
     for gap in gaps:
         logger.warning(gap)
     for line in warned:
@@ -157,3 +198,117 @@ def _study_table(meta: pd.DataFrame, x: np.ndarray, names: list[str], manifest: 
     table = pd.concat([table, pd.DataFrame(x[keep], columns=names)], axis=1)
     table = table.sort_values(["tool", "layer", "round", "segment"], kind="stable")
     return table.reset_index(drop=True), gaps
+
+
+def _needs_structure(extractor: FeatureExtractor) -> bool:
+    return (isinstance(extractor, NofrfExtractor) and extractor.structure == "life"
+            and extractor.model_structure is None)
+
+
+def _with(extractor: FeatureExtractor, structure: ModelStructure) -> FeatureExtractor:
+    assert isinstance(extractor, NofrfExtractor)
+    return extractor.with_structure(structure)
+
+
+def _file_tag(tool: str) -> str:
+    """A tool name made safe for a file name."""
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in tool) or "tool"
+
+
+def _structures_for(
+    manifest: pd.DataFrame, extractors: Mapping[str, FeatureExtractor], life: list[str],
+    given: Mapping[str, Mapping[str, ModelStructure]] | None, train_where: str | None, *,
+    length: float, every: float, channels: Sequence[str] | None, fs: float | None,
+) -> dict[str, dict[str, ModelStructure]]:
+    """Per life-structure feature set, each tool's structure: given, or selected now."""
+    out: dict[str, dict[str, ModelStructure]] = {}
+    tools = [str(t) for t in dict.fromkeys(manifest["tool"])]
+    for name in life:
+        have = {str(k): ModelStructure.from_dict(v)
+                for k, v in ((given or {}).get(name) or {}).items()}
+        missing = [t for t in tools if t not in have]
+        if missing and train_where is None:
+            raise DataError(f"the {name} features use structure='life': give train_where (the "
+                            "training condition) so each tool's terms are selected from its "
+                            "training segments, or pass the structures")
+        if missing:
+            ex = extractors[name]
+            assert isinstance(ex, NofrfExtractor)
+            have |= select_tool_structures(manifest[manifest["tool"].astype(str).isin(missing)],
+                                           ex, str(train_where), length=length, every=every,
+                                           channels=channels, fs=fs)
+        out[name] = have
+    return out
+
+
+def select_tool_structures(
+    manifest: pd.DataFrame,
+    extractor: NofrfExtractor,
+    train_where: str,
+    *,
+    length: float = 1.0,
+    every: float = 5.0,
+    channels: Sequence[str] | None = None,
+    fs: float | None = None,
+) -> dict[str, ModelStructure]:
+    """Each tool's model structure, selected from its training snapshots.
+
+    Parameters
+    ----------
+    manifest : DataFrame
+        As returned by :func:`read_manifest`.
+    extractor : NofrfExtractor
+        The extractor the structures are for (see :func:`toolwatch.features.select_structure`).
+    train_where : str
+        Condition on ``tool, layer, round, segment, time, wear, file`` (``time`` is
+        ``segment * every`` s) selecting the training snapshots, as in :func:`run_study`.
+    length, every, channels, fs
+        The snapshots, as the extraction cuts them.
+
+    Returns
+    -------
+    dict of str to ModelStructure
+        Per tool; snapshots that fail the readers' validation are left out.
+    """
+    from toolwatch.extract import channel_properties
+    from toolwatch.features import select_structure
+    from toolwatch.io import read
+
+    out: dict[str, ModelStructure] = {}
+    for tool, rows in manifest.groupby(manifest["tool"].astype(str), sort=False):
+        picked: list[tuple[str, int]] = []
+        for r in rows.itertuples():
+            with read(r.file, channels=channels, fs=fs) as rec:
+                n = rec.n_segments(length, every)
+            cand = pd.DataFrame({"tool": tool, "layer": int(r.layer), "round": int(r.round),
+                                 "segment": np.arange(n), "time": np.arange(n) * every,
+                                 "wear": float(r.wear_um), "file": r.file, "warnings": None})
+            try:
+                mask = np.asarray(cand.eval(train_where), dtype=bool).reshape(-1)
+            except Exception as exc:  # noqa: BLE001 - pandas raises many types
+                raise DataError(f"train_where {train_where!r} is not a condition on the "
+                                f"columns {', '.join(cand.columns)} ({exc})") from exc
+            if mask.shape != (n,):
+                raise DataError(f"train_where {train_where!r} does not give one true/false "
+                                "per snapshot")
+            picked += [(r.file, int(k)) for k in np.flatnonzero(mask)]
+        if not picked:
+            raise DataError(f"train_where {train_where!r} selects no snapshot of tool {tool}, "
+                            "so its model structure cannot be selected; choose layers that "
+                            "exist")
+
+        def segments(chosen: list[tuple[str, int]] = picked) -> Any:
+            for file in dict.fromkeys(f for f, _ in chosen):
+                with read(file, channels=channels, fs=fs) as rec:
+                    props = channel_properties(rec)
+                    for k in (k for f, k in chosen if f == file):
+                        seg = rec.segment(k, length, every)
+                        if not seg.problems:
+                            yield (seg.u, seg.y, seg.fs, props)
+
+        out[tool] = select_structure(extractor, segments(),
+                                     info={"tool": tool, "train_where": train_where,
+                                           "n_snapshots": len(picked)})
+        logger.info("tool %s: %d terms selected from %d training snapshots", tool,
+                    len(out[tool].terms), len(picked))
+    return out
