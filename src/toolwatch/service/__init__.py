@@ -34,8 +34,9 @@ watch_setup         -- engine and tool life for a trained monitor file
 
 from toolwatch.service._app import ServiceConfig, create_app
 from toolwatch.service._auth import hash_token, issue_token
-from toolwatch.service._engine import TEACH_IN_SEGMENTS, MonitoringEngine, SegmentResult
+from toolwatch.service._engine import TEACH_IN_SEGMENTS, MonitoringEngine
 from toolwatch.service._notify import EventHub, MqttNotifier, WebhookNotifier
+from toolwatch.service._results import SegmentResult
 from toolwatch.service._storage import Storage, default_url
 from toolwatch.service._upload import UploadLimits
 from toolwatch.service._watcher import FolderWatcher, watch_setup

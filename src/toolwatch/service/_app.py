@@ -25,8 +25,9 @@ from pydantic import BaseModel, Field
 from toolwatch._errors import DataError, FileFormatError, ToolwatchError
 from toolwatch.parallel import Executor
 from toolwatch.service._auth import AuthError, ScopeError, check_name, require_scope
-from toolwatch.service._engine import Conflict, MonitoringEngine, NotFound
+from toolwatch.service._engine import MonitoringEngine
 from toolwatch.service._notify import EventFeed, EventHub, MqttNotifier, WebhookNotifier
+from toolwatch.service._results import Conflict, NotFound
 from toolwatch.service._storage import Storage
 from toolwatch.service._upload import (
     UploadLimits,

@@ -35,106 +35,35 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
-from functools import lru_cache
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Connection, func, insert, select, update
+from sqlalchemy import Connection, insert, select, update
 
 from toolwatch._errors import ToolwatchError
 from toolwatch.parallel import Executor, SerialExecutor
-from toolwatch.service._storage import Storage, alarms, lives, machines, operations, segments, wear
+from toolwatch.service._queries import EngineQueries
+from toolwatch.service._results import (
+    Conflict,
+    LifeConfig,
+    NotFound,
+    SegmentResult,
+    channel_pair,
+    extract_features,
+    extractor_from,
+    file_extractor,
+    monitor_from_text,
+    monitor_to_text,
+)
+from toolwatch.service._storage import Storage, alarms, lives, operations, segments, wear
 
 logger = logging.getLogger(__name__)
 
 #: Default teach-in: the paper's first two layers, 2 layers x 6 round cuts x 30 segments.
 TEACH_IN_SEGMENTS = 2 * 6 * 30
 
-
-class NotFound(ToolwatchError):
-    """An unknown machine, or no monitor for the tool and operation (HTTP 404)."""
-
-
-class Conflict(ToolwatchError):
-    """A segment id reused with different data (HTTP 409)."""
-
-
-@dataclass(frozen=True)
-class SegmentResult:
-    """The answer to one posted segment.
-
-    ``statistic`` (T²), ``limit`` (UCL), ``above`` and ``run`` are None while the life is
-    learning. ``duplicate`` is True when the segment id had been scored before and this is
-    the stored result.
-    """
-
-    machine: str
-    tool: str
-    operation: str
-    life: int
-    segment_id: str
-    seq: int
-    time: float
-    phase: str
-    statistic: float | None
-    limit: float | None
-    above: bool | None
-    run: int | None
-    alarm: bool
-    latency_ms: float
-    duplicate: bool = False
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-@dataclass(frozen=True)
-class LifeConfig:
-    """What a segment needs before it is scored: the life's extractor and TDMS channels."""
-
-    extractor: dict[str, Any]
-    channels: tuple[str, str] | None
-
-
-def _extract(item: tuple[str, np.ndarray, np.ndarray, float]) -> list[float]:
-    config_json, u, y, fs = item
-    return [float(v) for v in _extractor(config_json).extract(u, y, fs)]
-
-
-@lru_cache(maxsize=32)
-def _extractor(config_json: str) -> Any:
-    from toolwatch.features import from_config
-
-    return from_config(json.loads(config_json))
-
-
-def _monitor_to_text(monitor: Any) -> str:
-    return json.dumps(monitor.to_dict())
-
-
-def _monitor_from_text(text: str) -> Any:
-    from toolwatch.monitor import Monitor
-
-    return Monitor.from_dict(json.loads(text))
-
-
-def _file_extractor(doc: Any) -> dict[str, Any] | None:
-    """The extractor configuration a monitor file names, top-level or in its ``extra``."""
-    if not isinstance(doc, dict):
-        return None
-    for where in (doc, doc.get("extra")):
-        if isinstance(where, dict) and isinstance(where.get("extractor"), dict):
-            return dict(where["extractor"])
-    return None
-
-
-def _optional_float(value: Any) -> float | None:
-    return None if value is None else float(value)
-
-
-class MonitoringEngine:
+class MonitoringEngine(EngineQueries):
     """Score segments for many machines and tools, keeping every chart in ``storage``.
 
     Parameters
@@ -207,7 +136,7 @@ class MonitoringEngine:
             raise ToolwatchError(f"teach_in_segments must be at least 2, got {teach_in_segments}")
         if teach_in_seconds is not None and not teach_in_seconds > 0:
             raise ToolwatchError(f"teach_in_seconds must be positive, got {teach_in_seconds}")
-        _extractor(json.dumps(extractor, sort_keys=True))  # fail now on a bad config
+        extractor_from(json.dumps(extractor, sort_keys=True))  # fail now on a bad config
         chans = None if channels is None else [str(c) for c in channels]
         if chans is not None and len(chans) != 2:
             raise ToolwatchError(f"channels must name the input and output channel, got {chans}")
@@ -244,14 +173,14 @@ class MonitoringEngine:
             raise ToolwatchError(f"the monitor file is not JSON ({exc}); send the file written "
                                  "by Monitor.save or 'toolwatch train'") from exc
         if extractor is None:
-            extractor = _file_extractor(doc)
+            extractor = file_extractor(doc)
             if extractor is None:
                 raise ToolwatchError("the monitor file names no feature extractor; pass the "
                                      "extractor configuration with the registration "
                                      "('toolwatch watch': --extractor JSON)")
-        _extractor(json.dumps(extractor, sort_keys=True))
+        extractor_from(json.dumps(extractor, sort_keys=True))
         try:
-            monitor = _monitor_from_text(model_text)
+            monitor = monitor_from_text(model_text)
         except ToolwatchError:
             raise
         except (KeyError, TypeError, ValueError) as exc:
@@ -304,13 +233,13 @@ class MonitoringEngine:
             mid = self._known(machine, self._machine_id(conn, machine))
             life = self._active_life(conn, mid, tool, operation)
             if life is not None:
-                return LifeConfig(life.extractor, _pair(life.channels))
+                return LifeConfig(life.extractor, channel_pair(life.channels))
             op = self._operation(conn, mid, operation)
             if op is not None:
-                return LifeConfig(op.extractor, _pair(op.channels))
+                return LifeConfig(op.extractor, channel_pair(op.channels))
             last = self._last_life(conn, mid, tool, operation)
             if last is not None and last.model is not None:
-                return LifeConfig(last.extractor, _pair(last.channels))
+                return LifeConfig(last.extractor, channel_pair(last.channels))
         raise NotFound(f"no monitor for tool {tool!r} and operation {operation!r} on machine "
                        f"{machine!r}; configure the operation or register a trained monitor")
 
@@ -347,7 +276,7 @@ class MonitoringEngine:
             if config is None:
                 config = self.life_config(machine, tool, operation)
             key = json.dumps(config.extractor, sort_keys=True)
-            x = next(iter(self.executor.map(_extract, [(key, u, y, fs)])))
+            x = next(iter(self.executor.map(extract_features, [(key, u, y, fs)])))
             result = self._apply(machine, tool, operation, segment_id, digest,
                                  np.asarray(x), at, t0, config.extractor)
             if result is not None:
@@ -481,94 +410,6 @@ class MonitoringEngine:
         return [{"type": "life", "machine": machine, "tool": life.tool,
                  "operation": life.operation, "life": life_id, "phase": "monitoring"}]
 
-    # ------------------------------------------------------------------ queries
-    def overview(self) -> list[dict[str, Any]]:
-        """Every machine with the lives of its tools, newest first."""
-        with self.storage.read() as conn:
-            rows = conn.execute(select(machines.c.id, machines.c.name)
-                                .order_by(machines.c.name)).all()
-            out = []
-            for mid, name in rows:
-                life_rows = conn.execute(select(
-                    lives.c.id, lives.c.tool, lives.c.operation, lives.c.phase, lives.c.active,
-                    lives.c.n_segments, lives.c.started, lives.c.retired_at,
-                ).where(lives.c.machine_id == mid).order_by(lives.c.id.desc())).all()
-                out.append({"machine": name,
-                            "lives": [dict(r._mapping) for r in life_rows]})
-        return out
-
-    def history(
-        self,
-        machine: str,
-        tool: str,
-        operation: str | None = None,
-        life: int | None = None,
-        after_seq: int = 0,
-        limit: int = 1000,
-        with_features: bool = False,
-    ) -> dict[str, Any]:
-        """The chart of one life of ``tool`` (default: its newest) as column lists."""
-        with self.storage.read() as conn:
-            mid = self._known(machine, self._machine_id(conn, machine))
-            query = select(lives).where(lives.c.machine_id == mid, lives.c.tool == tool)
-            if operation is not None:
-                query = query.where(lives.c.operation == operation)
-            if life is not None:
-                query = query.where(lives.c.id == life)
-            row = conn.execute(query.order_by(lives.c.id.desc()).limit(1)).first()
-            if row is None:
-                raise NotFound(f"tool {tool!r} of machine {machine!r} has no segments yet")
-            cols = [segments.c.segment_id, segments.c.seq, segments.c.time, segments.c.phase,
-                    segments.c.statistic, segments.c.limit, segments.c.above, segments.c.run,
-                    segments.c.alarm, segments.c.latency_ms]
-            if with_features:
-                cols.append(segments.c.features)
-            seg_rows = conn.execute(select(*cols).where(
-                segments.c.life_id == row.id, segments.c.seq > after_seq,
-            ).order_by(segments.c.seq).limit(limit)).all()
-            wear_rows = conn.execute(select(wear.c.time, wear.c.vb_um).where(
-                wear.c.machine_id == mid, wear.c.tool == tool).order_by(wear.c.time)).all()
-        history: dict[str, Any] = {
-            "machine": machine, "tool": tool, "operation": row.operation, "life": row.id,
-            "phase": row.phase, "active": row.active, "n_segments": row.n_segments,
-            "state": row.state,
-            "segments": [dict(r._mapping) for r in seg_rows],
-            "wear": [dict(r._mapping) for r in wear_rows],
-        }
-        return history
-
-    def last_features(self, machine: str, tool: str, n: int = 5) -> dict[str, Any]:
-        """Feature vectors of the last ``n`` segments of the tool's newest life."""
-        with self.storage.read() as conn:
-            mid = self._known(machine, self._machine_id(conn, machine))
-            life_id = conn.execute(select(func.max(lives.c.id)).where(
-                lives.c.machine_id == mid, lives.c.tool == tool)).scalar()
-            rows = conn.execute(select(segments.c.segment_id, segments.c.seq,
-                                       segments.c.features).where(
-                segments.c.life_id == life_id).order_by(segments.c.seq.desc()).limit(n)).all()
-            extractor = conn.execute(select(lives.c.extractor).where(
-                lives.c.id == life_id)).scalar()
-        return {"machine": machine, "tool": tool, "life": life_id, "extractor": extractor,
-                "segments": [dict(r._mapping) for r in reversed(rows)]}
-
-    def alarm_list(self, machine: str | None = None, limit: int = 100) -> list[dict[str, Any]]:
-        """Alarm onsets, newest first."""
-        query = select(machines.c.name.label("machine"), lives.c.tool, lives.c.operation,
-                       alarms.c.life_id.label("life"), segments.c.segment_id, segments.c.seq,
-                       alarms.c.time, alarms.c.statistic, alarms.c.limit, alarms.c.run) \
-            .join(machines, machines.c.id == alarms.c.machine_id) \
-            .join(lives, lives.c.id == alarms.c.life_id) \
-            .join(segments, segments.c.id == alarms.c.segment_row)
-        if machine is not None:
-            query = query.where(machines.c.name == machine)
-        with self.storage.read() as conn:
-            rows = conn.execute(query.order_by(alarms.c.id.desc()).limit(limit)).all()
-        return [dict(r._mapping) for r in rows]
-
-    def machine_known(self, machine: str) -> bool:
-        with self.storage.read() as conn:
-            return self._machine_id(conn, machine) is not None
-
     # ------------------------------------------------------------------ internals
     def _emit(self, event: dict[str, Any]) -> None:
         for listener in list(self.listeners):
@@ -576,53 +417,6 @@ class MonitoringEngine:
                 listener(event)
             except Exception:  # a failing output must not fail the segment it reports
                 logger.exception("event listener %r failed", listener)
-
-    @staticmethod
-    def _machine_id(conn: Connection, machine: str) -> int | None:
-        return conn.execute(select(machines.c.id).where(machines.c.name == machine)).scalar()
-
-    @staticmethod
-    def _known(machine: str, machine_id: int | None) -> int:
-        if machine_id is None:
-            raise NotFound(f"unknown machine {machine!r}; issue a token for it first "
-                           "('toolwatch serve --issue-token MACHINE')")
-        return machine_id
-
-    @staticmethod
-    def _stored(conn: Connection, mid: int, machine: str, segment_id: str,
-                digest: str) -> SegmentResult | None:
-        row = conn.execute(select(segments, lives.c.tool, lives.c.operation)
-                           .join(lives, lives.c.id == segments.c.life_id)
-                           .where(segments.c.machine_id == mid,
-                                  segments.c.segment_id == segment_id)).first()
-        if row is None:
-            return None
-        if row.digest != digest:
-            raise Conflict(f"segment id {segment_id!r} was already posted with different data; "
-                           "use a new segment id for a new segment")
-        return SegmentResult(machine=machine, tool=row.tool, operation=row.operation,
-                             life=row.life_id, segment_id=segment_id, seq=row.seq,
-                             time=row.time, phase=row.phase,
-                             statistic=_optional_float(row.statistic),
-                             limit=_optional_float(row.limit), above=row.above, run=row.run,
-                             alarm=bool(row.alarm), latency_ms=row.latency_ms, duplicate=True)
-
-    @staticmethod
-    def _active_life(conn: Connection, mid: int, tool: str, operation: str) -> Any:
-        return conn.execute(select(lives).where(
-            lives.c.machine_id == mid, lives.c.tool == tool, lives.c.operation == operation,
-            lives.c.active.is_(True))).first()
-
-    @staticmethod
-    def _last_life(conn: Connection, mid: int, tool: str, operation: str) -> Any:
-        return conn.execute(select(lives).where(
-            lives.c.machine_id == mid, lives.c.tool == tool, lives.c.operation == operation,
-        ).order_by(lives.c.id.desc()).limit(1)).first()
-
-    @staticmethod
-    def _operation(conn: Connection, mid: int, operation: str) -> Any:
-        return conn.execute(select(operations).where(
-            operations.c.machine_id == mid, operations.c.name == operation)).first()
 
     def _new_life(self, conn: Connection, mid: int, tool: str, operation: str,
                   now: float) -> Any:
@@ -637,7 +431,7 @@ class MonitoringEngine:
             if last is None or last.model is None:
                 return None
             # a tool change under a registered monitor: the same baseline, a fresh chart
-            initial = _monitor_from_text(last.model).state_dict()
+            initial = monitor_from_text(last.model).state_dict()
             values = dict(phase="monitoring", extractor=last.extractor, monitor_config={},
                           channels=last.channels, model=last.model, model_version=1,
                           state=initial)
@@ -647,35 +441,8 @@ class MonitoringEngine:
         ).returning(lives.c.id)).scalar_one()
         return conn.execute(select(lives).where(lives.c.id == life_id)).first()
 
-    @staticmethod
-    def _retire(conn: Connection, mid: int, tool: str, operation: str | None,
-                now: float) -> list[int]:
-        query = select(lives.c.id).where(lives.c.machine_id == mid, lives.c.tool == tool,
-                                         lives.c.active.is_(True))
-        if operation is not None:
-            query = query.where(lives.c.operation == operation)
-        ids = [int(i) for i in conn.execute(query).scalars()]
-        if ids:
-            conn.execute(update(lives).where(lives.c.id.in_(ids)).values(
-                active=False, phase="retired", retired_at=now))
-        return ids
-
-    @staticmethod
-    def _teach_in_done(conn: Connection, life: Any, seq: int, seg_time: float) -> bool:
-        if life.teach_in_segments is not None:
-            return bool(seq >= life.teach_in_segments)
-        first = conn.execute(select(func.min(segments.c.time)).where(
-            segments.c.life_id == life.id)).scalar_one()
-        return bool(seg_time - float(first) >= life.teach_in_seconds)
-
     def _train(self, conn: Connection, life: Any) -> dict[str, Any] | None:
         return self._fit(life, self._training_set(conn, life.id))
-
-    @staticmethod
-    def _training_set(conn: Connection, life_id: int) -> np.ndarray:
-        rows = conn.execute(select(segments.c.features).where(
-            segments.c.life_id == life_id).order_by(segments.c.seq)).scalars().all()
-        return np.asarray(rows, dtype=float)
 
     @staticmethod
     def _fit(life: Any, X: np.ndarray) -> dict[str, Any] | None:
@@ -688,7 +455,7 @@ class MonitoringEngine:
             logger.warning("teach-in of life %d not finished after %d segments: %s",
                            life.id, len(X), exc)
             return None
-        return {"phase": "monitoring", "model": _monitor_to_text(monitor),
+        return {"phase": "monitoring", "model": monitor_to_text(monitor),
                 "model_version": life.model_version + 1, "state": monitor.state_dict(),
                 "trained_at": time.time()}
 
@@ -697,17 +464,7 @@ class MonitoringEngine:
             cached = self._monitors.get(life.id)
             if cached is not None and cached[0] == life.model_version:
                 return cached[1]
-        monitor = _monitor_from_text(life.model)
+        monitor = monitor_from_text(life.model)
         with self._cache_lock:
             self._monitors[life.id] = (life.model_version, monitor)
         return monitor
-
-    @staticmethod
-    def _previous_alarm(conn: Connection, life_id: int, seq: int) -> bool:
-        prev = conn.execute(select(segments.c.alarm).where(
-            segments.c.life_id == life_id, segments.c.seq == seq - 1)).scalar()
-        return bool(prev)
-
-
-def _pair(channels: Any) -> tuple[str, str] | None:
-    return None if channels is None else (str(channels[0]), str(channels[1]))

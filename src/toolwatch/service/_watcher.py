@@ -24,7 +24,8 @@ from watchdog.events import FileSystemEvent, FileSystemEventHandler
 
 from toolwatch._errors import ToolwatchError
 from toolwatch.service._auth import ensure_machine
-from toolwatch.service._engine import MonitoringEngine, SegmentResult
+from toolwatch.service._engine import MonitoringEngine
+from toolwatch.service._results import SegmentResult
 from toolwatch.service._storage import Storage, lives, machines
 from toolwatch.service._upload import UploadLimits, parse_segment
 

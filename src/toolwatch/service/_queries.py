@@ -1,0 +1,189 @@
+"""The engine's reads: machine overview, a life's chart, features, alarm lists, lookups.
+
+:class:`EngineQueries` is the base of :class:`~toolwatch.service.MonitoringEngine`: the
+queries the API serves and the row lookups the scoring transaction uses, all on
+``self.storage``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Connection, func, select, update
+
+from toolwatch.service._results import Conflict, NotFound, SegmentResult, optional_float
+from toolwatch.service._storage import Storage, alarms, lives, machines, operations, segments, wear
+
+
+class EngineQueries:
+    """Queries and row lookups over one database (``storage``)."""
+
+    storage: Storage
+
+    def overview(self) -> list[dict[str, Any]]:
+        """Every machine with the lives of its tools, newest first."""
+        with self.storage.read() as conn:
+            rows = conn.execute(select(machines.c.id, machines.c.name)
+                                .order_by(machines.c.name)).all()
+            out = []
+            for mid, name in rows:
+                life_rows = conn.execute(select(
+                    lives.c.id, lives.c.tool, lives.c.operation, lives.c.phase, lives.c.active,
+                    lives.c.n_segments, lives.c.started, lives.c.retired_at,
+                ).where(lives.c.machine_id == mid).order_by(lives.c.id.desc())).all()
+                out.append({"machine": name,
+                            "lives": [dict(r._mapping) for r in life_rows]})
+        return out
+
+    def history(
+        self,
+        machine: str,
+        tool: str,
+        operation: str | None = None,
+        life: int | None = None,
+        after_seq: int = 0,
+        limit: int = 1000,
+        with_features: bool = False,
+    ) -> dict[str, Any]:
+        """The chart of one life of ``tool`` (default: its newest) as column lists."""
+        with self.storage.read() as conn:
+            mid = self._known(machine, self._machine_id(conn, machine))
+            query = select(lives).where(lives.c.machine_id == mid, lives.c.tool == tool)
+            if operation is not None:
+                query = query.where(lives.c.operation == operation)
+            if life is not None:
+                query = query.where(lives.c.id == life)
+            row = conn.execute(query.order_by(lives.c.id.desc()).limit(1)).first()
+            if row is None:
+                raise NotFound(f"tool {tool!r} of machine {machine!r} has no segments yet")
+            cols = [segments.c.segment_id, segments.c.seq, segments.c.time, segments.c.phase,
+                    segments.c.statistic, segments.c.limit, segments.c.above, segments.c.run,
+                    segments.c.alarm, segments.c.latency_ms]
+            if with_features:
+                cols.append(segments.c.features)
+            seg_rows = conn.execute(select(*cols).where(
+                segments.c.life_id == row.id, segments.c.seq > after_seq,
+            ).order_by(segments.c.seq).limit(limit)).all()
+            wear_rows = conn.execute(select(wear.c.time, wear.c.vb_um).where(
+                wear.c.machine_id == mid, wear.c.tool == tool).order_by(wear.c.time)).all()
+        history: dict[str, Any] = {
+            "machine": machine, "tool": tool, "operation": row.operation, "life": row.id,
+            "phase": row.phase, "active": row.active, "n_segments": row.n_segments,
+            "state": row.state,
+            "segments": [dict(r._mapping) for r in seg_rows],
+            "wear": [dict(r._mapping) for r in wear_rows],
+        }
+        return history
+
+    def last_features(self, machine: str, tool: str, n: int = 5) -> dict[str, Any]:
+        """Feature vectors of the last ``n`` segments of the tool's newest life."""
+        with self.storage.read() as conn:
+            mid = self._known(machine, self._machine_id(conn, machine))
+            life_id = conn.execute(select(func.max(lives.c.id)).where(
+                lives.c.machine_id == mid, lives.c.tool == tool)).scalar()
+            rows = conn.execute(select(segments.c.segment_id, segments.c.seq,
+                                       segments.c.features).where(
+                segments.c.life_id == life_id).order_by(segments.c.seq.desc()).limit(n)).all()
+            extractor = conn.execute(select(lives.c.extractor).where(
+                lives.c.id == life_id)).scalar()
+        return {"machine": machine, "tool": tool, "life": life_id, "extractor": extractor,
+                "segments": [dict(r._mapping) for r in reversed(rows)]}
+
+    def alarm_list(self, machine: str | None = None, limit: int = 100) -> list[dict[str, Any]]:
+        """Alarm onsets, newest first."""
+        query = select(machines.c.name.label("machine"), lives.c.tool, lives.c.operation,
+                       alarms.c.life_id.label("life"), segments.c.segment_id, segments.c.seq,
+                       alarms.c.time, alarms.c.statistic, alarms.c.limit, alarms.c.run) \
+            .join(machines, machines.c.id == alarms.c.machine_id) \
+            .join(lives, lives.c.id == alarms.c.life_id) \
+            .join(segments, segments.c.id == alarms.c.segment_row)
+        if machine is not None:
+            query = query.where(machines.c.name == machine)
+        with self.storage.read() as conn:
+            rows = conn.execute(query.order_by(alarms.c.id.desc()).limit(limit)).all()
+        return [dict(r._mapping) for r in rows]
+
+    def machine_known(self, machine: str) -> bool:
+        with self.storage.read() as conn:
+            return self._machine_id(conn, machine) is not None
+
+    @staticmethod
+    def _machine_id(conn: Connection, machine: str) -> int | None:
+        return conn.execute(select(machines.c.id).where(machines.c.name == machine)).scalar()
+
+    @staticmethod
+    def _known(machine: str, machine_id: int | None) -> int:
+        if machine_id is None:
+            raise NotFound(f"unknown machine {machine!r}; issue a token for it first "
+                           "('toolwatch serve --issue-token MACHINE')")
+        return machine_id
+
+    @staticmethod
+    def _stored(conn: Connection, mid: int, machine: str, segment_id: str,
+                digest: str) -> SegmentResult | None:
+        row = conn.execute(select(segments, lives.c.tool, lives.c.operation)
+                           .join(lives, lives.c.id == segments.c.life_id)
+                           .where(segments.c.machine_id == mid,
+                                  segments.c.segment_id == segment_id)).first()
+        if row is None:
+            return None
+        if row.digest != digest:
+            raise Conflict(f"segment id {segment_id!r} was already posted with different data; "
+                           "use a new segment id for a new segment")
+        return SegmentResult(machine=machine, tool=row.tool, operation=row.operation,
+                             life=row.life_id, segment_id=segment_id, seq=row.seq,
+                             time=row.time, phase=row.phase,
+                             statistic=optional_float(row.statistic),
+                             limit=optional_float(row.limit), above=row.above, run=row.run,
+                             alarm=bool(row.alarm), latency_ms=row.latency_ms, duplicate=True)
+
+    @staticmethod
+    def _active_life(conn: Connection, mid: int, tool: str, operation: str) -> Any:
+        return conn.execute(select(lives).where(
+            lives.c.machine_id == mid, lives.c.tool == tool, lives.c.operation == operation,
+            lives.c.active.is_(True))).first()
+
+    @staticmethod
+    def _last_life(conn: Connection, mid: int, tool: str, operation: str) -> Any:
+        return conn.execute(select(lives).where(
+            lives.c.machine_id == mid, lives.c.tool == tool, lives.c.operation == operation,
+        ).order_by(lives.c.id.desc()).limit(1)).first()
+
+    @staticmethod
+    def _operation(conn: Connection, mid: int, operation: str) -> Any:
+        return conn.execute(select(operations).where(
+            operations.c.machine_id == mid, operations.c.name == operation)).first()
+
+    @staticmethod
+    def _retire(conn: Connection, mid: int, tool: str, operation: str | None,
+                now: float) -> list[int]:
+        query = select(lives.c.id).where(lives.c.machine_id == mid, lives.c.tool == tool,
+                                         lives.c.active.is_(True))
+        if operation is not None:
+            query = query.where(lives.c.operation == operation)
+        ids = [int(i) for i in conn.execute(query).scalars()]
+        if ids:
+            conn.execute(update(lives).where(lives.c.id.in_(ids)).values(
+                active=False, phase="retired", retired_at=now))
+        return ids
+
+    @staticmethod
+    def _teach_in_done(conn: Connection, life: Any, seq: int, seg_time: float) -> bool:
+        if life.teach_in_segments is not None:
+            return bool(seq >= life.teach_in_segments)
+        first = conn.execute(select(func.min(segments.c.time)).where(
+            segments.c.life_id == life.id)).scalar_one()
+        return bool(seg_time - float(first) >= life.teach_in_seconds)
+
+    @staticmethod
+    def _training_set(conn: Connection, life_id: int) -> np.ndarray:
+        rows = conn.execute(select(segments.c.features).where(
+            segments.c.life_id == life_id).order_by(segments.c.seq)).scalars().all()
+        return np.asarray(rows, dtype=float)
+
+    @staticmethod
+    def _previous_alarm(conn: Connection, life_id: int, seq: int) -> bool:
+        prev = conn.execute(select(segments.c.alarm).where(
+            segments.c.life_id == life_id, segments.c.seq == seq - 1)).scalar()
+        return bool(prev)
