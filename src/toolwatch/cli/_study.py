@@ -120,19 +120,27 @@ def demo(
     tools: int | None = typer.Option(None, "--tools", help="Tools to simulate [default: 3, "
                                      "quick 2]."),
     workers: int = typer.Option(2, "--workers", help="Local worker processes."),
+    constant_wear: float | None = typer.Option(
+        None, "--constant-wear", metavar="VB_UM", help="Null experiment: hold the flank "
+        "wear at this VB (µm) for the whole life, training included; nuisances go on."),
+    freeze_wear_after: int | None = typer.Option(
+        None, "--freeze-wear-after", metavar="LAYER", help="Counterfactual: the wear grows "
+        "until the end of this layer, then stays."),
     as_json: bool = typer.Option(False, "--json", help="Print the results as JSON."),
 ) -> None:
     """Simulate the paper's milling experiment (cached), run the study, write the report."""
     from toolwatch.report import write_report
-    from toolwatch.study import disk_usage, run_demo, save_study
+    from toolwatch.study import disk_usage, run_demo, save_study, wear_variant
 
+    wear_variant(constant_wear, freeze_wear_after)  # bad values: one line before any work
     for folder, option in ((out, "--out"), (cache, "--cache")):
         if folder.exists() and not folder.is_dir():
             raise FileFormatError(f"{folder} is a file; give a folder for {option}")
     bar, progress = _study_bar(as_json)
     with bar:
         result = run_demo(out, quick=quick, cache_dir=cache, tools=tools, n_workers=workers,
-                          progress=progress)
+                          progress=progress, constant_wear_um=constant_wear,
+                          freeze_wear_after=freeze_wear_after)
     report = write_report(result, out, compare_paper=True)
     result.config["disk_bytes"]["outputs"] = disk_usage(out)
     save_study(result, out, tables=False)
@@ -152,3 +160,42 @@ def report(
         emit_json({"report": path})
     else:
         console.print(f"report: {path}", highlight=False)
+
+
+@app.command()
+def replicate(
+    seeds: int = typer.Option(..., "--seeds", help="K: seeds of the wear experiment, each "
+                              "with two constant-wear null lives."),
+    tools: int | None = typer.Option(None, "--tools", help="Wear lives per seed "
+                                     "[default: 3, quick 2]."),
+    quick: bool = typer.Option(False, "--quick", help="6 snapshots of 0.25 s per round cut "
+                               "instead of 30 of 1 s, lighter ARL bootstrap."),
+    workers: int = typer.Option(2, "--workers", help="Local worker processes (1: serial)."),
+    no_grid: bool = typer.Option(False, "--no-grid", help="Skip the sensitivity grid."),
+    out: Path = typer.Option(Path("replication"), "--out", "-o", help="Results folder "
+                             "(an interrupted run resumes from it)."),
+    as_json: bool = typer.Option(False, "--json", help="Print replication.json."),
+) -> None:
+    """Replicate the study over seeds with null lives; pre-registered measures and a figure."""
+    from toolwatch.parallel import get_executor
+    from toolwatch.study import replicate as run_replication
+    from toolwatch.study import summarize_replication
+
+    if out.exists() and not out.is_dir():
+        raise FileFormatError(f"{out} is a file; give a folder for --out")
+    if workers < 1:
+        raise ToolwatchError(f"--workers must be at least 1, got {workers}")
+    bar, progress = _study_bar(as_json)
+    kind = "serial" if workers == 1 else "processes"
+    with get_executor(kind, n_workers=workers) as executor, bar:
+        doc = run_replication(seeds=seeds, tools=tools, quick=quick, out_dir=out,
+                              executor=executor, grid=not no_grid, progress=progress)
+    if as_json:
+        emit_json(doc)
+        return
+    for line in summarize_replication(doc):
+        console.print(f"- {line}", highlight=False, soft_wrap=True)
+    console.print("timings: " + ", ".join(f"{k} {v:.1f} s" for k, v in doc["timings_s"].items()),
+                  highlight=False, soft_wrap=True)
+    console.print(f"results: {out / 'replication.json'}; figure: {doc['figure']}",
+                  highlight=False)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -11,6 +12,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from toolwatch._errors import ToolwatchError
 from toolwatch.study._run import StudyResult, run_study
 from toolwatch.study._table import PAPER_TABLE_II, paper_tool
 
@@ -42,6 +44,8 @@ def run_demo(
     tools: int | None = None,
     n_workers: int = 2,
     progress: Callable[[str, int, int], None] | None = None,
+    constant_wear_um: float | None = None,
+    freeze_wear_after: int | None = None,
     **study_options: Any,
 ) -> StudyResult:
     """Simulate the paper's run-to-failure experiment and run the study on it.
@@ -61,6 +65,15 @@ def run_demo(
         Worker processes for the simulation and the feature extraction.
     progress : callable, optional
         ``progress(stage, done, total)``.
+    constant_wear_um : float, optional
+        The null experiment: VB (µm) held for the whole life, training layers included,
+        every nuisance and drift going on (the simulator's ``wear_constant_um``).
+    freeze_wear_after : int, optional
+        The counterfactual: the wear grows up to the end of this layer (1 … 6) and then
+        stays (the simulator's ``wear_freeze_after_layer``).
+        Either option simulates into a subfolder of ``cache_dir``
+        (``constant-wear-<VB>um``, ``freeze-after-L<layer>``) so that the default
+        experiment's cached files are kept.
     **study_options
         Passed to :func:`run_study`.
 
@@ -77,7 +90,8 @@ def run_demo(
     scale = dict(DEMO_SCALES["quick" if quick else "full"])
     if tools is not None:
         scale["tools"] = tools
-    cache = Path(cache_dir)
+    cache = Path(cache_dir) / wear_variant(constant_wear_um, freeze_wear_after,
+                                           scale["layers"])
     cpu0 = _cpu_seconds()
     with get_executor("processes", n_workers=n_workers) as executor:
         t0 = time.perf_counter()
@@ -91,7 +105,9 @@ def run_demo(
 
         manifest = simulate_experiment(cache, tools=scale["tools"], layers=scale["layers"],
                                        rounds=scale["rounds"], snapshots=scale["snapshots"],
-                                       quick=quick, executor=executor, progress=_simulated)
+                                       quick=quick, executor=executor, progress=_simulated,
+                                       constant_wear_um=constant_wear_um,
+                                       freeze_wear_after=freeze_wear_after)
         simulate_s = time.perf_counter() - t0
         # the simulator writes the snapshots back to back: cut them where they join
         length = QUICK_SNAPSHOT_S if quick else 1.0
@@ -103,12 +119,42 @@ def run_demo(
     result.timings = {"simulate": simulate_s, **result.timings,
                       "CPU, main process": cpu1[0] - cpu0[0],
                       "CPU, worker processes": cpu1[1] - cpu0[1]}
-    result.config["demo"] = {"quick": quick, **scale, "cache_dir": str(cache)}
+    result.config["demo"] = {"quick": quick, **scale, "cache_dir": str(cache),
+                             "constant_wear_um": constant_wear_um,
+                             "freeze_wear_after": freeze_wear_after}
     result.config["disk_bytes"] = {"cache": disk_usage(cache), "outputs": disk_usage(out_dir)}
     from toolwatch.study._run import save_study
 
     save_study(result, out_dir, tables=False)
     return result
+
+
+def wear_variant(constant_wear_um: float | None, freeze_wear_after: int | None,
+                 layers: int = 6) -> str:
+    """Cache subfolder of a wear variant ("" for the wear path itself), inputs checked.
+
+    Raises
+    ------
+    ToolwatchError
+        A negative or non-finite constant wear, a freeze layer outside 1 … ``layers``, or
+        both options at once.
+    """
+    if constant_wear_um is not None and freeze_wear_after is not None:
+        raise ToolwatchError("give either a constant wear or a freeze layer, not both")
+    if constant_wear_um is not None:
+        vb = constant_wear_um
+        if isinstance(vb, bool) or not isinstance(vb, int | float) or not math.isfinite(vb) \
+                or vb < 0:
+            raise ToolwatchError(f"constant wear must be a finite VB >= 0 µm, got {vb!r}; "
+                                 "e.g. 100 for a new tool after break-in")
+        return f"constant-wear-{float(vb):g}um"
+    if freeze_wear_after is not None:
+        layer = freeze_wear_after
+        if isinstance(layer, bool) or not isinstance(layer, int) or not 1 <= layer <= layers:
+            raise ToolwatchError(f"freeze layer must be a layer of the experiment, 1..{layers}, "
+                                 f"got {layer!r}")
+        return f"freeze-after-L{layer}"
+    return ""
 
 
 def _cpu_seconds() -> tuple[float, float]:
