@@ -123,6 +123,13 @@ class SegmentOut(BaseModel):
     alarm: bool
     latency_ms: float
     duplicate: bool
+    wear_um: float | None = Field(None, description="Wear estimate VB (µm); null without one")
+    wear_lower_um: float | None = Field(
+        None, description="Lower bound of its prediction interval; null if unbounded")
+    wear_upper_um: float | None = Field(
+        None, description="Upper bound of its prediction interval; null if unbounded")
+    wear_run: int | None = Field(None, description="Successive lower bounds >= the limit")
+    wear_alarm: bool | None = Field(None, description="Alarm on the wear estimate")
 
 
 _STATUS = ((ScopeError, 403), (AuthError, 401), (NotFound, 404), (Conflict, 409),
@@ -300,9 +307,11 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
 
     @app.get(f"{API}/alarms")
     def alarm_list(machine: str | None = None,
-                   limit: Annotated[int, Query(ge=1, le=10000)] = 100) -> list[dict[str, Any]]:
-        """Alarm onsets, newest first."""
-        return engine.alarm_list(machine, limit)
+                   limit: Annotated[int, Query(ge=1, le=10000)] = 100,
+                   kind: Annotated[str, Query(pattern="^(chart|wear)$")] = "chart",
+                   ) -> list[dict[str, Any]]:
+        """Alarm onsets, newest first: of the chart, or (``kind=wear``) of the wear estimate."""
+        return engine.alarm_list(machine, limit, kind)
 
     @app.get(f"{API}/events")
     async def events(request: Request) -> StreamingResponse:

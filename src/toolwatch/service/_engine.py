@@ -57,6 +57,7 @@ from toolwatch.service._results import (
     monitor_to_text,
 )
 from toolwatch.service._storage import Storage, alarms, lives, operations, segments, wear
+from toolwatch.service._wear import NO_WEAR, score_wear, store_wear, wear_model, wear_values
 
 logger = logging.getLogger(__name__)
 
@@ -80,6 +81,7 @@ class MonitoringEngine(EngineQueries):
         self.executor = executor if executor is not None else SerialExecutor()
         self.listeners: list[Callable[[dict[str, Any]], None]] = []
         self._monitors: dict[int, tuple[int, Any]] = {}
+        self._wear_models: dict[int, tuple[int, Any]] = {}
         self._cache_lock = threading.Lock()
 
     def warm_up(self) -> None:
@@ -186,6 +188,7 @@ class MonitoringEngine(EngineQueries):
         except (KeyError, TypeError, ValueError) as exc:
             raise ToolwatchError(f"the monitor file cannot be loaded ({exc}); send the file "
                                  "written by Monitor.save") from exc
+        wear_model(monitor)  # a wear estimate in the file must load and match the monitor
         state = monitor.state_dict()
         now = time.time()
         with self.storage.write(machine) as (conn, machine_id):
@@ -352,6 +355,9 @@ class MonitoringEngine(EngineQueries):
                     life = SimpleNamespace(**{**life._mapping, "phase": "learning"})
                     life_update["phase"] = "learning"
             phase = life.phase
+            wear_values_: dict[str, Any] = dict(NO_WEAR)
+            wear_est = wear_point = None
+            wear_onset = False
             if phase == "monitoring":
                 monitor = self._monitor(life)
                 monitor.load_state_dict(life.state)
@@ -360,11 +366,18 @@ class MonitoringEngine(EngineQueries):
                               above=bool(point.above), run=int(point.run),
                               alarm=bool(point.alarm))
                 life_update["state"] = monitor.state_dict()
+                wear_est = self._wear_model(life)
+                if wear_est is not None:
+                    wear_point, wear_onset = score_wear(conn, wear_est, life.id, seq, x)
+                    wear_values_ = wear_values(wear_point)
             row_id = conn.execute(insert(segments).values(
                 machine_id=mid, life_id=life.id, segment_id=segment_id, digest=digest, seq=seq,
                 time=seg_time, phase=phase, features=[float(v) for v in x],
                 latency_ms=0.0, received=received, **values,
             ).returning(segments.c.id)).scalar_one()
+            if wear_est is not None and wear_point is not None:
+                store_wear(conn, mid, life.id, row_id, seg_time, wear_point, wear_onset,
+                           float(wear_est.limit))
             if phase == "learning" and self._teach_in_done(conn, life, seq, seg_time):
                 life_update["phase"] = "training"
                 fit_after = True
@@ -379,12 +392,14 @@ class MonitoringEngine(EngineQueries):
                          .values(latency_ms=latency_ms))
         result = SegmentResult(machine=machine, tool=tool, operation=operation, life=life.id,
                                segment_id=segment_id, seq=seq, time=seg_time, phase=phase,
-                               latency_ms=latency_ms, **values)
+                               latency_ms=latency_ms, **values, **wear_values_)
         if fit_after:
             events.extend(self._finish_teach_in(machine, life.id))
         self._emit({"type": "segment", **result.to_dict()})
         if onset:
             self._emit({"type": "alarm", **result.to_dict()})
+        if wear_onset:
+            self._emit({"type": "wear_alarm", **result.to_dict()})
         for event in events:
             self._emit(event)
         return result
@@ -458,13 +473,3 @@ class MonitoringEngine(EngineQueries):
         return {"phase": "monitoring", "model": monitor_to_text(monitor),
                 "model_version": life.model_version + 1, "state": monitor.state_dict(),
                 "trained_at": time.time()}
-
-    def _monitor(self, life: Any) -> Any:
-        with self._cache_lock:
-            cached = self._monitors.get(life.id)
-            if cached is not None and cached[0] == life.model_version:
-                return cached[1]
-        monitor = monitor_from_text(life.model)
-        with self._cache_lock:
-            self._monitors[life.id] = (life.model_version, monitor)
-        return monitor

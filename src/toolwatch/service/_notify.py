@@ -27,7 +27,17 @@ from typing import Any
 
 from sqlalchemy import Select, func, or_, select
 
-from toolwatch.service._storage import Storage, alarms, lives, machines, segments, wear
+from toolwatch.service._storage import (
+    Storage,
+    alarms,
+    lives,
+    machines,
+    segments,
+    wear,
+    wear_alarms,
+    wear_estimates,
+)
+from toolwatch.service._wear import stored_wear, wear_columns
 
 logger = logging.getLogger(__name__)
 
@@ -74,7 +84,8 @@ class _Worker:
 
 
 class WebhookNotifier(_Worker):
-    """POST each alarm onset as JSON to ``url``.
+    """POST each alarm onset as JSON to ``url``: the chart's (``"type": "alarm"``) and the
+    wear estimate's (``"type": "wear_alarm"``).
 
     Parameters
     ----------
@@ -96,7 +107,7 @@ class WebhookNotifier(_Worker):
         super().__init__(name=f"webhook {url}")
 
     def wants(self, event: dict[str, Any]) -> bool:
-        return event.get("type") == "alarm"
+        return event.get("type") in ("alarm", "wear_alarm")
 
     def handle(self, event: dict[str, Any]) -> None:
         import httpx
@@ -123,7 +134,8 @@ class WebhookNotifier(_Worker):
 
 
 class MqttNotifier(_Worker):
-    """Publish every result as the tool's retained state, and alarm onsets as events.
+    """Publish every result as the tool's retained state, and alarm onsets as events
+    (``.../alarm`` for the chart's, ``.../wear_alarm`` for the wear estimate's).
 
     Parameters
     ----------
@@ -147,7 +159,7 @@ class MqttNotifier(_Worker):
         super().__init__(name=f"mqtt {host}:{port}")
 
     def wants(self, event: dict[str, Any]) -> bool:
-        return event.get("type") in ("segment", "alarm")
+        return event.get("type") in ("segment", "alarm", "wear_alarm")
 
     def topic(self, event: dict[str, Any], kind: str) -> str:
         return f"{self.prefix}/{event['machine']}/{event['tool']}/{event['operation']}/{kind}"
@@ -157,7 +169,7 @@ class MqttNotifier(_Worker):
         if event["type"] == "segment":
             info = self._client.publish(self.topic(event, "state"), payload, qos=1, retain=True)
         else:
-            info = self._client.publish(self.topic(event, "alarm"), payload, qos=1)
+            info = self._client.publish(self.topic(event, str(event["type"])), payload, qos=1)
         info.wait_for_publish(timeout=10)
 
     def close(self, timeout: float = 5.0) -> None:
@@ -218,7 +230,8 @@ class EventFeed:
 
     Each :meth:`poll` returns the events committed since the last one: ``segment`` (one
     per scored segment, the fields of the service's answer), ``alarm`` (an alarm onset),
-    ``life`` (a life started, trained, or retired) and ``wear`` (a VB entry).
+    ``wear_alarm`` (an onset of the alarm on the wear estimate), ``life`` (a life
+    started, trained, or retired) and ``wear`` (a VB entry).
 
     Parameters
     ----------
@@ -244,7 +257,8 @@ class EventFeed:
         self._phases: dict[int, str] = {}
         self._newest_life = 0
         with storage.read() as conn:
-            for name, table in (("segments", segments), ("alarms", alarms), ("wear", wear)):
+            for name, table in (("segments", segments), ("alarms", alarms), ("wear", wear),
+                                ("wear_alarms", wear_alarms)):
                 top = int(conn.execute(select(func.max(table.c.id))).scalar() or 0)
                 self._top[name] = top
                 self._holes[name] = set()
@@ -258,9 +272,11 @@ class EventFeed:
         with self.storage.read() as conn:
             seg_query = select(machines.c.name.label("machine"), lives.c.tool,
                                lives.c.operation, segments.c.life_id.label("life"),
-                               segments.c.id, *(segments.c[k] for k in _SEGMENT_KEYS)) \
+                               segments.c.id, *(segments.c[k] for k in _SEGMENT_KEYS),
+                               *wear_columns()) \
                 .join(lives, lives.c.id == segments.c.life_id) \
-                .join(machines, machines.c.id == segments.c.machine_id)
+                .join(machines, machines.c.id == segments.c.machine_id) \
+                .outerjoin(wear_estimates, wear_estimates.c.segment_row == segments.c.id)
             for row in self._fresh(conn, "segments", seg_query, segments.c.id):
                 events.append({"type": "segment", **_segment_event(row)})
             alarm_query = select(machines.c.name.label("machine"), lives.c.tool,
@@ -271,6 +287,16 @@ class EventFeed:
                 .join(machines, machines.c.id == alarms.c.machine_id)
             for row in self._fresh(conn, "alarms", alarm_query, alarms.c.id):
                 events.append({"type": "alarm", **_segment_event(row)})
+            wear_alarm_query = select(machines.c.name.label("machine"), lives.c.tool,
+                                      lives.c.operation, wear_alarms.c.life_id.label("life"),
+                                      wear_alarms.c.id, *(segments.c[k] for k in _SEGMENT_KEYS),
+                                      *wear_columns()) \
+                .join(segments, segments.c.id == wear_alarms.c.segment_row) \
+                .join(wear_estimates, wear_estimates.c.segment_row == segments.c.id) \
+                .join(lives, lives.c.id == wear_alarms.c.life_id) \
+                .join(machines, machines.c.id == wear_alarms.c.machine_id)
+            for row in self._fresh(conn, "wear_alarms", wear_alarm_query, wear_alarms.c.id):
+                events.append({"type": "wear_alarm", **_segment_event(row)})
             wear_query = select(wear.c.id, machines.c.name.label("machine"), wear.c.tool,
                                 wear.c.vb_um, wear.c.time) \
                 .join(machines, machines.c.id == wear.c.machine_id)
@@ -319,4 +345,6 @@ def _segment_event(row: Any) -> dict[str, Any]:
              "life": int(row.life), **{k: getattr(row, k) for k in _SEGMENT_KEYS},
              "duplicate": False}
     event["alarm"] = bool(event["alarm"])
+    if hasattr(row, "wear_um"):
+        event.update(stored_wear(row))
     return event

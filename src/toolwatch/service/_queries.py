@@ -7,19 +7,42 @@ queries the API serves and the row lookups the scoring transaction uses, all on
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import numpy as np
 from sqlalchemy import Connection, func, select, update
 
-from toolwatch.service._results import Conflict, NotFound, SegmentResult, optional_float
-from toolwatch.service._storage import Storage, alarms, lives, machines, operations, segments, wear
+from toolwatch._errors import ToolwatchError
+from toolwatch.service._results import (
+    Conflict,
+    NotFound,
+    SegmentResult,
+    monitor_from_text,
+    optional_float,
+)
+from toolwatch.service._storage import (
+    Storage,
+    alarms,
+    lives,
+    machines,
+    operations,
+    segments,
+    wear,
+    wear_alarms,
+    wear_estimates,
+)
+from toolwatch.service._wear import stored_wear, wear_columns, wear_model
 
 
 class EngineQueries:
-    """Queries and row lookups over one database (``storage``)."""
+    """Queries and row lookups over one database (``storage``), and the trained models
+    of each life, parsed once per life and model version."""
 
     storage: Storage
+    _monitors: dict[int, tuple[int, Any]]
+    _wear_models: dict[int, tuple[int, Any]]
+    _cache_lock: threading.Lock
 
     def overview(self) -> list[dict[str, Any]]:
         """Every machine with the lives of its tools, newest first."""
@@ -62,7 +85,8 @@ class EngineQueries:
                     segments.c.alarm, segments.c.latency_ms]
             if with_features:
                 cols.append(segments.c.features)
-            seg_rows = conn.execute(select(*cols).where(
+            seg_rows = conn.execute(select(*cols, *wear_columns()).outerjoin(
+                wear_estimates, wear_estimates.c.segment_row == segments.c.id).where(
                 segments.c.life_id == row.id, segments.c.seq > after_seq,
             ).order_by(segments.c.seq).limit(limit)).all()
             wear_rows = conn.execute(select(wear.c.time, wear.c.vb_um).where(
@@ -71,6 +95,7 @@ class EngineQueries:
             "machine": machine, "tool": tool, "operation": row.operation, "life": row.id,
             "phase": row.phase, "active": row.active, "n_segments": row.n_segments,
             "state": row.state,
+            "wear_estimate": self._wear_settings(row),
             "segments": [dict(r._mapping) for r in seg_rows],
             "wear": [dict(r._mapping) for r in wear_rows],
         }
@@ -90,8 +115,14 @@ class EngineQueries:
         return {"machine": machine, "tool": tool, "life": life_id, "extractor": extractor,
                 "segments": [dict(r._mapping) for r in reversed(rows)]}
 
-    def alarm_list(self, machine: str | None = None, limit: int = 100) -> list[dict[str, Any]]:
-        """Alarm onsets, newest first."""
+    def alarm_list(self, machine: str | None = None, limit: int = 100,
+                   kind: str = "chart") -> list[dict[str, Any]]:
+        """Alarm onsets, newest first: of the chart (``kind="chart"``) or of the wear
+        estimate (``kind="wear"``: estimate and lower bound in µm, the wear limit)."""
+        if kind == "wear":
+            return self._wear_alarm_list(machine, limit)
+        if kind != "chart":
+            raise ToolwatchError(f"kind must be 'chart' or 'wear', got {kind!r}")
         query = select(machines.c.name.label("machine"), lives.c.tool, lives.c.operation,
                        alarms.c.life_id.label("life"), segments.c.segment_id, segments.c.seq,
                        alarms.c.time, alarms.c.statistic, alarms.c.limit, alarms.c.run) \
@@ -102,7 +133,54 @@ class EngineQueries:
             query = query.where(machines.c.name == machine)
         with self.storage.read() as conn:
             rows = conn.execute(query.order_by(alarms.c.id.desc()).limit(limit)).all()
-        return [dict(r._mapping) for r in rows]
+        return [{**r._mapping, "kind": "chart"} for r in rows]
+
+    def _wear_alarm_list(self, machine: str | None, limit: int) -> list[dict[str, Any]]:
+        w = wear_alarms.c
+        query = select(machines.c.name.label("machine"), lives.c.tool, lives.c.operation,
+                       w.life_id.label("life"), segments.c.segment_id, segments.c.seq,
+                       w.time, w.estimate.label("wear_um"), w.lower.label("wear_lower_um"),
+                       w.limit, w.run) \
+            .join(machines, machines.c.id == w.machine_id) \
+            .join(lives, lives.c.id == w.life_id) \
+            .join(segments, segments.c.id == w.segment_row)
+        if machine is not None:
+            query = query.where(machines.c.name == machine)
+        with self.storage.read() as conn:
+            rows = conn.execute(query.order_by(w.id.desc()).limit(limit)).all()
+        return [{**r._mapping, "kind": "wear"} for r in rows]
+
+    # ------------------------------------------------------------------ trained models
+    def _monitor(self, life: Any) -> Any:
+        """The life's trained monitor, parsed once per life and model version."""
+        with self._cache_lock:
+            cached = self._monitors.get(life.id)
+            if cached is not None and cached[0] == life.model_version:
+                return cached[1]
+        monitor = monitor_from_text(life.model)
+        with self._cache_lock:
+            self._monitors[life.id] = (life.model_version, monitor)
+        return monitor
+
+    def _wear_model(self, life: Any) -> Any:
+        """The wear estimate of the life's monitor (cached like it), or None."""
+        with self._cache_lock:
+            cached = self._wear_models.get(life.id)
+            if cached is not None and cached[0] == life.model_version:
+                return cached[1]
+        est = None if life.model is None else wear_model(self._monitor(life))
+        with self._cache_lock:
+            self._wear_models[life.id] = (life.model_version, est)
+        return est
+
+    def _wear_settings(self, life: Any) -> dict[str, Any] | None:
+        """What the dashboard draws beside the estimate: limit, coverage, run length."""
+        est = self._wear_model(life)
+        if est is None:
+            return None
+        return {"limit_um": float(est.limit), "coverage": float(est.coverage),
+                "run_length": int(est.run_length), "lives": len(est.lives_),
+                "weighting": est.weighting}
 
     def machine_known(self, machine: str) -> bool:
         with self.storage.read() as conn:
@@ -122,8 +200,10 @@ class EngineQueries:
     @staticmethod
     def _stored(conn: Connection, mid: int, machine: str, segment_id: str,
                 digest: str) -> SegmentResult | None:
-        row = conn.execute(select(segments, lives.c.tool, lives.c.operation)
+        row = conn.execute(select(segments, lives.c.tool, lives.c.operation, *wear_columns())
                            .join(lives, lives.c.id == segments.c.life_id)
+                           .outerjoin(wear_estimates,
+                                      wear_estimates.c.segment_row == segments.c.id)
                            .where(segments.c.machine_id == mid,
                                   segments.c.segment_id == segment_id)).first()
         if row is None:
@@ -136,7 +216,8 @@ class EngineQueries:
                              time=row.time, phase=row.phase,
                              statistic=optional_float(row.statistic),
                              limit=optional_float(row.limit), above=row.above, run=row.run,
-                             alarm=bool(row.alarm), latency_ms=row.latency_ms, duplicate=True)
+                             alarm=bool(row.alarm), latency_ms=row.latency_ms, duplicate=True,
+                             **stored_wear(row))
 
     @staticmethod
     def _active_life(conn: Connection, mid: int, tool: str, operation: str) -> Any:

@@ -31,7 +31,10 @@ class SegmentResult:
     """The answer to one posted segment.
 
     ``statistic`` (T²), ``limit`` (UCL), ``above`` and ``run`` are None while the life is
-    learning. ``duplicate`` is True when the segment id had been scored before and this is
+    learning. The ``wear_*`` fields are the wear estimate (µm), its prediction interval
+    (a bound None where unbounded), the run of segments whose lower bound is at or above
+    the wear limit and the wear alarm; all None when the life's monitor has no wear
+    estimate. ``duplicate`` is True when the segment id had been scored before and this is
     the stored result.
     """
 
@@ -50,6 +53,11 @@ class SegmentResult:
     alarm: bool
     latency_ms: float
     duplicate: bool = False
+    wear_um: float | None = None
+    wear_lower_um: float | None = None
+    wear_upper_um: float | None = None
+    wear_run: int | None = None
+    wear_alarm: bool | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -136,6 +136,35 @@ alarms = Table(
     Column("run", Integer, nullable=False),
 )
 
+# the wear estimate of a scored segment, when the life's monitor has one (a bound is NULL
+# where the interval is unbounded: too few training lives for its coverage)
+wear_estimates = Table(
+    "wear_estimates", metadata,
+    Column("id", Integer, primary_key=True),
+    Column("life_id", ForeignKey("lives.id"), nullable=False),
+    Column("segment_row", ForeignKey("segments.id"), nullable=False, unique=True),
+    Column("estimate", Float, nullable=False),
+    Column("lower", Float),
+    Column("upper", Float),
+    Column("above", Boolean, nullable=False),
+    Column("run", Integer, nullable=False),
+    Column("alarm", Boolean, nullable=False),
+)
+
+# onsets of the alarm on the wear estimate (lower bound >= limit for run_length segments)
+wear_alarms = Table(
+    "wear_alarms", metadata,
+    Column("id", Integer, primary_key=True),
+    Column("machine_id", ForeignKey("machines.id"), nullable=False),
+    Column("life_id", ForeignKey("lives.id"), nullable=False),
+    Column("segment_row", ForeignKey("segments.id"), nullable=False),
+    Column("time", Float, nullable=False),
+    Column("estimate", Float, nullable=False),
+    Column("lower", Float, nullable=False),
+    Column("limit", Float, nullable=False),
+    Column("run", Integer, nullable=False),
+)
+
 wear = Table(
     "wear", metadata,
     Column("id", Integer, primary_key=True),

@@ -85,8 +85,13 @@ async function refreshOnce() {
     status += "; last T\u00b2 " + last.statistic.toPrecision(4) + ", limit " +
       last.limit.toPrecision(4) + ", run " + last.run + (last.alarm ? ", ALARM" : "");
   }
+  if (last && last.wear_um !== null && last.wear_um !== undefined) {
+    status += "; VB estimate " + last.wear_um.toFixed(0) + " \u00b5m [" + bound(last.wear_lower_um) +
+      ", " + bound(last.wear_upper_um) + "]" + (last.wear_alarm ? ", WEAR ALARM" : "");
+  }
   document.getElementById("status").textContent = status;
   drawChart(history);
+  drawWear(history);
   drawFeatures(features);
 }
 
@@ -134,6 +139,48 @@ function drawChart(h) {
   }
 }
 
+function bound(v) {
+  return v === null || v === undefined ? "unbounded" : v.toFixed(0);
+}
+
+// The wear estimate of each scored segment (a line), its prediction interval (a band,
+// where both bounds are finite), the wear limit (dashed) and the measured VB (dots).
+function drawWear(h) {
+  const svg = document.getElementById("wear");
+  svg.textContent = "";
+  const segs = h.segments.filter((s) => s.wear_um !== null && s.wear_um !== undefined);
+  svg.dataset.points = String(segs.length);
+  svg.dataset.alarms = String(segs.filter((s) => s.wear_alarm).length);
+  if (!segs.length || !h.wear_estimate) return;
+  const W = 800, H = 200, L = 50, R = 50, T = 10, B = 20;
+  const all = h.segments;
+  const x = scale(all[0].seq, all[all.length - 1].seq, L, W - R);
+  const limit = h.wear_estimate.limit_um;
+  const vals = segs.flatMap((s) => [s.wear_um, s.wear_lower_um, s.wear_upper_um])
+    .filter((v) => v !== null).concat([limit], h.wear.map((w) => w.vb_um));
+  const y = scale(Math.min(0, ...vals), Math.max(...vals) * 1.05, H - B, T);
+  el("line", { class: "axis", x1: L, y1: H - B, x2: W - R, y2: H - B }, svg);
+  el("line", { class: "axis", x1: L, y1: T, x2: L, y2: H - B }, svg);
+  const t = el("text", { class: "label", x: 2, y: T + 10 }, svg);
+  t.textContent = "VB \u00b5m";
+  const banded = segs.filter((s) => s.wear_lower_um !== null && s.wear_upper_um !== null);
+  if (banded.length) {
+    const upper = banded.map((s) => x(s.seq) + "," + y(s.wear_upper_um));
+    const lower = banded.map((s) => x(s.seq) + "," + y(s.wear_lower_um)).reverse();
+    el("polygon", { class: "wear-band", points: upper.concat(lower).join(" ") }, svg);
+  }
+  el("polyline", { class: "wear-est", points: segs.map((s) => x(s.seq) + "," + y(s.wear_um)).join(" ") }, svg);
+  el("line", { class: "wear-limit", x1: L, y1: y(limit), x2: W - R, y2: y(limit) }, svg);
+  for (const s of segs.filter((s) => s.wear_alarm)) {
+    el("circle", { class: "alarm-pt", cx: x(s.seq), cy: y(s.wear_um), r: 3 }, svg);
+  }
+  const t0 = all[0].time, t1 = all[all.length - 1].time;
+  const xt = scale(t0, t1, L, W - R);
+  for (const w of h.wear.filter((w) => w.time >= t0 && w.time <= t1)) {
+    el("circle", { class: "vb-pt", cx: xt(w.time), cy: y(w.vb_um), r: 3 }, svg);
+  }
+}
+
 function drawFeatures(f) {
   const svg = document.getElementById("features");
   svg.textContent = "";
@@ -155,13 +202,16 @@ function drawFeatures(f) {
 }
 
 async function loadAlarms() {
-  const rows = await getJSON(API + "/alarms?limit=50");
+  const [chart, wear] = await Promise.all([
+    getJSON(API + "/alarms?limit=50"), getJSON(API + "/alarms?limit=50&kind=wear")]);
+  const rows = chart.concat(wear).sort((a, b) => b.time - a.time);
   const body = document.querySelector("#alarms tbody");
   body.textContent = "";
   for (const a of rows) {
     const tr = document.createElement("tr");
+    const what = a.kind === "wear" ? "VB \u2265 " + a.limit.toFixed(0) : a.statistic.toPrecision(4);
     for (const v of [new Date(a.time * 1000).toISOString().slice(0, 19), a.machine, a.tool,
-      a.segment_id, a.statistic.toPrecision(4)]) {
+      a.segment_id, what]) {
       const td = document.createElement("td");
       td.textContent = v;
       tr.appendChild(td);
@@ -185,6 +235,7 @@ function connect() {
     if (!document.getElementById("tool-" + ev.machine + "-" + ev.tool)) loadTools();
   });
   source.addEventListener("alarm", () => loadAlarms());
+  source.addEventListener("wear_alarm", () => loadAlarms());
   source.addEventListener("life", () => { loadTools(); refresh(); });
   source.addEventListener("wear", (e) => {
     const ev = JSON.parse(e.data);
