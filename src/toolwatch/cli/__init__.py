@@ -20,7 +20,7 @@ import sys
 from typer.exceptions import Abort, Exit, TyperException
 
 from toolwatch._errors import ToolwatchError
-from toolwatch.cli import _data, _monitor, _service, _simulate, _study  # noqa: F401 - commands
+from toolwatch.cli import _data, _monitor, _service, _simulate, _study, _wear  # noqa: F401 - commands
 from toolwatch.cli._common import app, err_console
 
 __all__ = ["app", "main"]
