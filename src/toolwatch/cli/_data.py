@@ -1,8 +1,10 @@
-"""Commands on recordings and models: ``info``, ``identify``, ``nofrf``, ``extract``."""
+"""Commands on recordings and models: ``info``, ``identify``, ``nofrf``, ``extract`` and
+``features-report``."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -105,6 +107,35 @@ def extract(
     length: float = typer.Option(1.0, "--length", help="Snapshot length in seconds."),
     every: float = typer.Option(5.0, "--every", help="Seconds between snapshot starts."),
     features: str = typer.Option("nofrf", "--features", help="nofrf or stats."),
+    band: tuple[float, float] | None = typer.Option(
+        None, "--band", help="NOFRF excitation band F1 F2 in Hz [default: 167 177]."),
+    orders: int | None = typer.Option(None, "--orders", help="Highest NOFRF order [3]."),
+    model_rate: float | None = typer.Option(
+        None, "--model-rate", help="Model rate in Hz after decimation [2560]."),
+    lags: tuple[int, int] | None = typer.Option(None, "--lags", help="NARX lags NY NU [4 4]."),
+    degree: int | None = typer.Option(None, "--degree", help="NARX polynomial degree [3]."),
+    terms: int | None = typer.Option(None, "--terms", help="NARX terms FROLS selects [20]."),
+    structure: str = typer.Option(
+        "segment", "--structure",
+        help="segment: terms selected per snapshot (paper); life: one term set for the "
+             "recordings (one tool), from --structure-file or selected from the snapshots "
+             "--train-where picks (all if not given), written to TABLE.structure.json."),
+    structure_file: Path | None = typer.Option(
+        None, "--structure-file", help="A model structure JSON to fit (implies life)."),
+    train_where: str | None = typer.Option(
+        None, "--train-where", help="With --structure life: condition on tool, layer, "
+                                    "round, segment, time, wear, file picking the snapshots."),
+    amplitude: str = typer.Option(
+        "operating", "--amplitude",
+        help="Excitation amplitude of the convergence check: operating (the input's "
+             "in-band level), paper (3/(2π)) or a number > 0."),
+    amplitude_fraction: float = typer.Option(
+        1.0, "--amplitude-fraction", help="Fraction of the operating level."),
+    log: bool = typer.Option(False, "--log", help="Features log10|G_n| instead of |G_n|."),
+    scaling: str = typer.Option(
+        "none", "--scaling",
+        help="Channel units: none (as recorded), metadata (divide by the file's "
+             "sensitivity_mV_per_g: g) or SU,SY (divide input and output by these)."),
     workers: int | None = typer.Option(None, "--workers", help="Local worker processes."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask tcp://HOST:PORT."),
     dask_local: bool = typer.Option(False, "--dask-local", help="Start a local Dask cluster."),
@@ -120,7 +151,35 @@ def extract(
         raise ToolwatchError("give both --input and --output, or neither")
     _check_recording_paths(files)
     channels = None if input_ch is None or output_ch is None else (input_ch, output_ch)
-    extractor = make_extractor(features)
+    options = {"band": band, "orders": orders, "model_rate": model_rate, "lags": lags,
+               "degree": degree, "terms": terms, "structure_file": structure_file,
+               "train_where": train_where, "log": log or None,
+               "amplitude_fraction": None if amplitude_fraction == 1.0 else amplitude_fraction,
+               "amplitude": None if amplitude == "operating" else amplitude,
+               "scaling": None if scaling == "none" else scaling,
+               "structure": None if structure == "segment" else structure}
+    if features != "nofrf":
+        given = [f"--{k.replace('_', '-')}" for k, v in options.items() if v is not None]
+        if given:
+            raise ToolwatchError(f"{', '.join(given)} apply to the NOFRF features only; drop "
+                                 f"them or use --features nofrf")
+        extractor = make_extractor(features)
+    else:
+        extractor = _nofrf_extractor(band=band, orders=orders, model_rate=model_rate,
+                                     lags=lags, degree=degree, terms=terms,
+                                     structure=structure, amplitude=amplitude,
+                                     amplitude_fraction=amplitude_fraction, log=log,
+                                     scaling=scaling)
+        if structure_file is not None:
+            from toolwatch.narx import ModelStructure
+
+            extractor = extractor.with_structure(ModelStructure.from_json(structure_file))
+        elif structure == "life":
+            extractor = _select_life(extractor, files, table, channels, fs, length, every,
+                                     train_where, quiet=as_json)
+        elif train_where is not None:
+            raise ToolwatchError("--train-where picks the snapshots a structure is selected "
+                                 "from; use it with --structure life")
     with quiet_logger("toolwatch.extract"), make_executor(workers, scheduler,
                                                           dask_local) as executor, Progress(
         "{task.description}", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
@@ -149,6 +208,108 @@ def extract(
                           highlight=False, soft_wrap=True)
     for line in summary.warnings:
         err_console.print(f"warning: {line}", highlight=False, soft_wrap=True)
+
+
+def _nofrf_extractor(*, band: tuple[float, float] | None, orders: int | None,
+                     model_rate: float | None, lags: tuple[int, int] | None,
+                     degree: int | None, terms: int | None, structure: str, amplitude: str,
+                     amplitude_fraction: float, log: bool, scaling: str) -> Any:
+    """The NOFRF extractor of the ``extract`` flags (paper defaults where not given)."""
+    from toolwatch.features import NofrfExtractor
+    from toolwatch.preprocess import Preprocessor
+
+    if structure not in ("segment", "life"):
+        raise ToolwatchError(f"--structure must be 'segment' or 'life', got {structure!r}")
+    identify: dict[str, Any] = {}
+    if lags is not None:
+        identify["ny"], identify["nu"] = int(lags[0]), int(lags[1])
+    if degree is not None:
+        identify["degree"] = int(degree)
+    if terms is not None:
+        identify["max_terms"] = int(terms)
+    kwargs: dict[str, Any] = {"identify": identify, "structure": structure, "log": log,
+                              "amplitude": amplitude, "amplitude_fraction": amplitude_fraction}
+    if model_rate is not None:
+        kwargs["preprocess"] = Preprocessor(detrend="linear", target_fs=model_rate)
+    if band is not None:
+        kwargs["band"] = band
+    if orders is not None:
+        kwargs["orders"] = orders
+    if scaling in ("none", "metadata"):
+        kwargs["scaling"] = scaling
+    else:
+        try:
+            kwargs["scaling"] = tuple(float(v) for v in scaling.split(","))
+        except ValueError:
+            raise ToolwatchError(f"--scaling must be none, metadata or SU,SY (two numbers), "
+                                 f"got {scaling!r}") from None
+    return NofrfExtractor(**kwargs)
+
+
+def _select_life(extractor: Any, files: list[Path], table: Path,
+                 channels: tuple[str, str] | None, fs: float | None, length: float,
+                 every: float, train_where: str | None, quiet: bool) -> Any:
+    """Select one structure for the recordings (one tool) and save it beside the table."""
+    import pandas as pd
+
+    from toolwatch.extract._worker import _file_meta
+    from toolwatch.io import read
+    from toolwatch.study._extract import select_tool_structures
+
+    rows = []
+    for f in files:
+        with read(f, channels=channels, fs=fs) as rec:
+            meta = _file_meta(rec.metadata)
+        rows.append({"file": str(f), "tool": str(meta.get("tool", "-")),
+                     "layer": meta.get("layer", 0), "round": meta.get("round", 0),
+                     "wear_um": meta.get("wear", float("nan"))})
+    manifest = pd.DataFrame(rows)
+    tools = sorted(set(manifest["tool"]))
+    if len(tools) > 1:
+        raise ToolwatchError(f"--structure life selects one term set per tool, but the "
+                             f"recordings hold tools {', '.join(tools)}; run extract once per "
+                             "tool, or give --structure-file")
+    chosen = select_tool_structures(manifest, extractor, train_where or "segment >= 0",
+                                    length=length, every=every, channels=channels, fs=fs)
+    structure = next(iter(chosen.values()))
+    path = table.with_name(table.stem + ".structure.json")
+    structure.to_json(path)
+    if not quiet:
+        err_console.print(f"structure: {len(structure.terms)} terms selected from "
+                          f"{structure.info.get('n_snapshots')} snapshot(s), written to {path}",
+                          highlight=False, soft_wrap=True)
+    return extractor.with_structure(structure)
+
+
+@app.command("features-report")
+def features_report(
+    table: Path = typer.Argument(..., help="A feature table (.parquet)."),
+    wear_column: str = typer.Option("wear", "--wear-column", help="The wear column (VB, µm)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+    out: Path | None = typer.Option(None, "-o", "--output", help="Write .html or .csv."),
+) -> None:
+    """Per feature and order: Spearman with wear per life, within-round spread, layer shift."""
+    from toolwatch.features import read_features
+    from toolwatch.report import feature_sensitivity, write_feature_report
+
+    if out is not None and out.suffix.lower() not in (".html", ".htm", ".csv"):
+        raise ToolwatchError(f"cannot write the feature report to {out.name!r}: use a .html "
+                             "or .csv file")
+    meta, X, names = read_features(table)
+    report = feature_sensitivity(meta, X, names, wear_column=wear_column)
+    if out is not None:
+        write_feature_report(report, out, source=str(table))
+    if as_json:
+        emit_json(report.to_dict())
+        return
+    typer.echo(f"{table}: {len(names)} features, lives with changing wear: "
+               f"{', '.join(report.lives) or 'none'}")
+    for r in report.orders.itertuples():
+        typer.echo(f"  {r.order}: {r.n_features} features, median |Spearman| "
+                   f"{r.median_abs_spearman:.3g}, within-round SD {r.median_within_round_sd:.3g},"
+                   f" |shift L_first->L_last| {r.median_abs_shift_first_last:.3g} SD")
+    if out is not None:
+        typer.echo(f"report written to {out}")
 
 
 def _check_recording_paths(files: list[Path]) -> None:

@@ -266,9 +266,12 @@ class NofrfExtractor:
             return mags
         if np.any(mags == 0):
             order = next(o for o in result.orders if np.any(o.magnitude == 0))
+            fix = ("use log=False, fewer orders or a structure whose terms reach that order"
+                   if self.structure == "life" else
+                   "use log=False or one structure per life (structure='life'), whose "
+                   "terms do not change from segment to segment")
             raise DataError(f"|G_{order.order}| is 0 on this segment (its model has no term "
-                            f"reaching order {order.order}), so log10|G| is undefined; use "
-                            "log=False or a fixed structure (structure='life')")
+                            f"reaching order {order.order}), so log10|G| is undefined; {fix}")
         return np.log10(mags)
 
     def extract_model(self, model: NarxModel) -> np.ndarray:
