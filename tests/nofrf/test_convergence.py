@@ -5,7 +5,6 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import FS, resonant_ar
 
 from toolwatch._errors import DataError
 from toolwatch.narx import NarxModel, Term
@@ -16,6 +15,13 @@ from toolwatch.nofrf import (
     nofrf,
     volterra_check,
 )
+
+FS = 2560.0
+
+
+def resonant_ar(radius: float, freq: float = 172.41) -> list[float]:
+    theta = 2 * np.pi * freq / FS
+    return [2 * radius * np.cos(theta), -radius**2]
 
 
 def _quadratic_model(c=0.4):
