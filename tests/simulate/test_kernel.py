@@ -42,18 +42,23 @@ def _run(cfg, vb, seconds, stiff=1.0):
     dt = 1 / fs
     st, ex = cfg.immersion_angles()
     kb = 2 * math.tan(math.radians(cfg.helix_deg)) / cfg.diameter_mm
-    tm = tuple(Mode(m.fn * math.sqrt(stiff), m.zeta, m.k * stiff, m.sensor)
-               for m in cfg.tool_modes)
-    wm = tuple(Mode(m.fn * math.sqrt(stiff), m.zeta, m.k * stiff, m.sensor)
-               for m in cfg.work_modes)
+
+    def scaled(modes):
+        return tuple(Mode(m.fn * math.sqrt(stiff), m.zeta, m.k * stiff, m.sensor)
+                     for m in modes)
+
+    tool = np.stack([discretise_modes(scaled(cfg.tool_modes), dt),
+                     discretise_modes(scaled(cfg.tool_modes_y), dt)])
+    work = np.stack([discretise_modes(scaled(cfg.work_modes), dt),
+                     discretise_modes(scaled(cfg.work_modes_y), dt)])
     kte, kre = edge_loads(cfg, vb)
     acc = np.zeros((n, 4))
     force = np.zeros((n, 2))
     integrate_cut(n, dt, 0.0, np.full(n, 2 * math.pi * cfg.rpm / 60), cfg.flutes, st, ex,
                   kb, kb * cfg.axial_depth_mm, cfg.feed_mm_min / 60, np.zeros(cfg.flutes),
                   cfg.ktc, cfg.krc, kte, kre, process_damping(cfg, vb), cfg.pd_friction,
-                  discretise_modes(tm, dt), np.ones(3), discretise_modes(wm, dt), np.ones(3),
-                  np.zeros((n, 4)), acc, force)
+                  tool, np.ones((2, 3)), work, np.ones((2, 3)), np.array([-1.0, 1.0, 1.0]),
+                  np.zeros(2), np.zeros((n, 4)), acc, force)
     return force, acc
 
 

@@ -40,13 +40,17 @@ def test_tooth_passing_line_and_harmonics_in_both_spectra(snapshot):
         assert X[np.abs(f - tpf) <= 1.5].max() > 10 * np.median(X[mid])
 
 
-def test_background_pump_line_and_its_absence(snapshot):
-    _, y, fs, _ = snapshot
-    f, X = _spectrum(y, fs)
+def test_background_pump_line_and_its_absence():
+    # four 1-s snapshots, spectra averaged: the floor-noise background is random, one
+    # snapshot's bins around the line scatter too much to tell "no line" reliably
+    def averaged(cfg):
+        _, y, fs, _ = simulate_round(cfg, tool=1, layer=3, round=2, snapshots=4)
+        parts = [_spectrum(part, fs) for part in np.split(y, 4)]
+        return parts[0][0], np.sqrt(np.mean([p[1] ** 2 for p in parts], axis=0))
+
+    f, X = averaged(CFG)
     assert _line_ratio(f, X, CFG.pump_hz, band=8.0) > 5.0
-    quiet = simulate_round(CFG.replace(pump_n=0.0), tool=1, layer=3, round=2,
-                           snapshots=1)[1]
-    f, X = _spectrum(quiet, fs)
+    f, X = averaged(CFG.replace(pump_n=0.0))
     assert _line_ratio(f, X, CFG.pump_hz, band=8.0) < 3.0
 
 

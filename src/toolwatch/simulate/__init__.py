@@ -10,6 +10,8 @@ Configuration
 -------------
 MillingConfig         -- every parameter of the simulated experiment, with sources
 Mode                  -- one structural mode (frequency, damping, stiffness, sensor ratio)
+SIMULATOR_VERSION     -- version of the simulator's laws (part of the cache key)
+source_hash           -- SHA-256 of the simulator's source (part of the cache key)
 
 Simulation
 ----------
@@ -22,11 +24,13 @@ wear_curve            -- flank wear VB over the tool's life (three stages)
 Physics
 -------
 static_forces         -- rigid-tool cutting forces over one tooth period
+spindle_rise          -- spindle bearing warm-up over a tool's life (shift)
 oblique_coefficients  -- K_tc, K_rc from orthogonal cutting data
 ti6al4v_coefficients  -- the Ti-6Al-4V orthogonal database of Budak et al. (1996)
 """
 
-from toolwatch.simulate._config import MillingConfig, Mode
+from toolwatch.simulate._bearing import spindle_rise
+from toolwatch.simulate._config import SIMULATOR_VERSION, MillingConfig, Mode, source_hash
 from toolwatch.simulate._experiment import (
     RoundConditions,
     round_conditions,
@@ -37,6 +41,7 @@ from toolwatch.simulate._forces import oblique_coefficients, static_forces, ti6a
 from toolwatch.simulate._wear import wear_curve
 
 __all__ = [
+    "SIMULATOR_VERSION",
     "MillingConfig",
     "Mode",
     "RoundConditions",
@@ -44,6 +49,8 @@ __all__ = [
     "round_conditions",
     "simulate_experiment",
     "simulate_round",
+    "source_hash",
+    "spindle_rise",
     "static_forces",
     "ti6al4v_coefficients",
     "wear_curve",

@@ -20,7 +20,7 @@ G0 = 9.80665  # standard gravity, m/s^2 (ISO 80000-3)
 # Version of the simulator's laws (forces, wear, structure, nuisances): bumped by hand
 # when a law changes. The cache key also holds a hash of the package's source, so an
 # edit that forgets the bump still misses the cache.
-SIMULATOR_VERSION = 2
+SIMULATOR_VERSION = 3
 ROUNDS_PER_LAYER = 6  # [P]
 LAYERS_PER_TOOL = 6  # [P]
 
@@ -100,6 +100,29 @@ WORK_MODES: tuple[Mode, ...] = (
 )
 
 
+
+def _stiffer(mode: Mode, fn: float) -> Mode:
+    """The same mode (modal mass, damping ratio, sensor ratio) at frequency ``fn``."""
+    return Mode(fn=fn, zeta=mode.zeta, k=mode.k * (fn / mode.fn) ** 2, sensor=mode.sensor)
+
+
+# Direction-dependent structure (issue 12). Measured tool-point and fixture FRFs differ
+# in x and y: natural frequencies 5-15 % apart are usual for the spindle head on its
+# column and for fixtures [5] (Altintas' milling-stability examples give x and y modes
+# of different frequency and stiffness [1]). The y (normal) modes below keep each x
+# mode's modal mass, damping and sensor ratio and move its frequency: spindle housing
+# +10.7 % (420 -> 465 Hz), fixture on table +13.8 % (290 -> 330 Hz), workpiece on
+# fixture +9.1 % (880 -> 960 Hz). The spindle shaft on its bearings, the end mill and
+# the cylindrical workpiece are axisymmetric, so their modes are the same in x and y.
+# Values within the cited range, assumed. (A first choice also moved the shaft mode,
+# -7.8 % in y; with it the paper's cut chattered by mode coupling, so the shaft was
+# made axisymmetric as it physically is: a choice against the stability of the cut,
+# made before any signal was looked at.)
+TOOL_MODES_Y: tuple[Mode, ...] = (_stiffer(TOOL_MODES[0], 465.0), TOOL_MODES[1], TOOL_MODES[2])
+WORK_MODES_Y: tuple[Mode, ...] = (
+    _stiffer(WORK_MODES[0], 330.0), _stiffer(WORK_MODES[1], 960.0), WORK_MODES[2])
+
+
 @dataclass(frozen=True)
 class MillingConfig:
     """All parameters of the simulated experiment (defaults: the paper's cut).
@@ -144,9 +167,44 @@ class MillingConfig:
     ksp_n_mm3: float = 3.0e4
     edge_contact_mm: float = 0.02
     pd_friction: float = 0.3  # Coulomb friction on the indented flank [4]
-    # --- structure
+    # --- structure: modes in x (feed) and y (normal); see TOOL_MODES_Y above
     tool_modes: tuple[Mode, ...] = TOOL_MODES
     work_modes: tuple[Mode, ...] = WORK_MODES
+    tool_modes_y: tuple[Mode, ...] = TOOL_MODES_Y
+    work_modes_y: tuple[Mode, ...] = WORK_MODES_Y
+    # --- spindle front bearings (issue 12): the tool-side mode `bearing_mode` (0-based;
+    # None: linear) is the spindle shaft on a back-to-back pair of 15 deg angular-
+    # contact ball bearings of the 70 mm bore class (7014 C type: 20 balls, pitch
+    # diameter 90 mm), Hertzian ball-race contacts Q = K_n delta^1.5 (Jones; Harris
+    # [16]), position (fixed) preload. K_n = 9e9 N/m^1.5: Hertz for a ~11 mm steel ball
+    # in 52-53 % conformity grooves, inner plus outer contact [16]. Preload 600 N: the
+    # "medium" class of this bearing size in precision-bearing catalogues (some
+    # 0.3-1.2 kN from light to heavy) [17]. The bearings' share of the mode's compliance
+    # at the cutting point is lever^2 / k_bearing, lever = 1 + a/L with the spindle-nose
+    # overhang a about half the bearing span L (assumed) [18].
+    bearing_mode: int | None = 1
+    bearing_count: int = 2
+    bearing_balls: int = 20
+    bearing_contact_deg: float = 15.0
+    bearing_hertz_n_m15: float = 9.0e9
+    bearing_preload_n: float = 600.0
+    bearing_pitch_mm: float = 90.0
+    bearing_lever: float = 1.5
+    # --- spindle warm-up over a shift (issue 12): each tool's life (36 round cuts of
+    # 150 s, the spindle stopped `spindle_stop_s` after each while the wear is measured
+    # [P]) is one shift from a cold machine. Bearing temperature rise: first order,
+    # towards `spindle_warm_k` while running, towards 0 while stopped, time constant
+    # `spindle_warm_tau_s`: spindle bearings warm by 10-20 K with time constants of
+    # 0.5-1 h (Mayr et al. 2012 [19]). The inner ring runs warmer than the outer
+    # (`bearing_ring_dt_ratio` of the rise, assumed [19, 20]), which raises the
+    # position preload: each ball's normal approach grows by alpha (d_m / 2) dT_io
+    # cos(contact angle), alpha = 11.7e-6 /K (bearing steel).
+    round_cut_s: float = 150.0  # 30 snapshots every 5 s [P]
+    spindle_stop_s: float = 300.0  # wear measured under the microscope (assumed) [P]
+    spindle_warm_k: float = 15.0
+    spindle_warm_tau_s: float = 1800.0
+    bearing_ring_dt_ratio: float = 0.15
+    bearing_expansion_per_k: float = 11.7e-6
     # Tool radial runout per tooth, standard deviation (shrink-fit holders <= 3 um TIR);
     # drawn once per tool. assumed from holder catalogue ranges [8].
     runout_um: float = 2.0
@@ -156,6 +214,15 @@ class MillingConfig:
     spindle_band_hz: tuple[float, float] = (1.0, 5000.0)  # [P] Table I
     base_band_hz: tuple[float, float] = (0.5, 3000.0)  # [P] Table I
     sensitivity_tolerance: float = 0.05  # calibration spread of the sensitivity [9]
+    # Slow sensitivity drift (issue 12): a random walk over the round cuts of the whole
+    # experiment (re-mounting, cable, ageing), 0.5 % per round cut, so about 3 % rms over
+    # a tool's 36 rounds and 5 % over 108, within the +-5-10 % a shop sees over a sensor's
+    # service (assumed; [9]); plus the temperature coefficient of the spindle sensor on
+    # the warming housing (ceramic shear ICP sensors: of the order of 0.05-0.1 %/K over
+    # their range [9]; 0.07 %/K assumed), the housing warming by half the bearing rise.
+    sensor_drift_per_round: float = 0.005
+    spindle_sensor_tc_per_k: float = 0.0007
+    housing_dt_ratio: float = 0.5
     spindle_noise_g: float = 5e-4  # broadband resolution, g rms [9]
     base_noise_g: float = 5e-5  # broadband resolution, g rms [9]
     fs: float = 51200.0  # NI CompactDAQ rate [P]
@@ -222,6 +289,15 @@ class MillingConfig:
             raise ToolwatchError(f"oversample must be a positive integer, got "
                                  f"{self.oversample!r}")
         self._check_wear_override()
+        if len(self.tool_modes_y) != len(self.tool_modes) or len(
+                self.work_modes_y) != len(self.work_modes):
+            raise ToolwatchError("tool_modes_y and work_modes_y must have as many modes as "
+                                 "tool_modes and work_modes (one y mode per x mode)")
+        if self.bearing_mode is not None and not (
+                isinstance(self.bearing_mode, int) and 0 <= self.bearing_mode < len(
+                    self.tool_modes)):
+            raise ToolwatchError(f"bearing_mode must be None or a tool-mode index "
+                                 f"0..{len(self.tool_modes) - 1}, got {self.bearing_mode!r}")
         if self.snapshot_every_s < self.snapshot_s:
             raise ToolwatchError(
                 f"snapshot_every_s ({self.snapshot_every_s}) is shorter than snapshot_s "

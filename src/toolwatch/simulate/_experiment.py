@@ -17,6 +17,7 @@ import numpy as np
 from scipy import signal
 
 from toolwatch._errors import ToolwatchError
+from toolwatch.simulate._bearing import spindle_rise
 from toolwatch.simulate._config import (
     G0,
     LAYERS_PER_TOOL,
@@ -25,14 +26,10 @@ from toolwatch.simulate._config import (
     MillingConfig,
 )
 from toolwatch.simulate._forces import edge_loads, process_damping, static_forces
-from toolwatch.simulate._kernel import (
-    background_forces,
-    discretise_modes,
-    integrate_cut,
-    sensor_output,
-)
+from toolwatch.simulate._kernel import background_forces, integrate_cut, sensor_output
 from toolwatch.simulate._sensors import decimate, quantise, sensor_sos
-from toolwatch.simulate._wear import wear_curve
+from toolwatch.simulate._structure import Structure, build_structure
+from toolwatch.simulate._wear import BREAK_IN_END_ROUNDS, wear_curve
 
 logger = logging.getLogger(__name__)
 
@@ -69,7 +66,18 @@ class RoundConditions:
     runout_um : ndarray (flutes,)
         Radial runout of each tooth of this tool.
     sensitivity_mv_g : tuple of float
-        Calibrated sensitivities (spindle, base) of the sensors used.
+        Calibrated sensitivities (spindle, base) of the sensors used (what the DAQ
+        stores; the true ones drift, ``sensor_gain``).
+    break_in : ndarray of bool (snapshots,)
+        Snapshot taken while the wear is in its break-in stage (the first
+        ``BREAK_IN_END_ROUNDS`` round cuts of the curve; never with a constant wear).
+    spindle_rise_k : ndarray (snapshots,)
+        Spindle bearing temperature rise at each snapshot (warm-up over the shift).
+    rise_k : float
+        The rise the round's structure uses (its mid-round value).
+    sensor_gain : ndarray (snapshots, 2)
+        True / calibrated sensitivity of the spindle and base sensors at each snapshot
+        (slow drift, and the spindle sensor's temperature coefficient).
     """
 
     workpiece: int
@@ -80,6 +88,10 @@ class RoundConditions:
     vb_end_um: float
     runout_um: np.ndarray
     sensitivity_mv_g: tuple[float, float]
+    break_in: np.ndarray
+    spindle_rise_k: np.ndarray
+    rise_k: float
+    sensor_gain: np.ndarray
 
 
 def _check_position(tool: int, layer: int, rnd: int) -> None:
@@ -141,8 +153,21 @@ def round_conditions(config: MillingConfig, tool: int, layer: int, rnd: int,
     tol = config.sensitivity_tolerance * sens_rng.standard_normal(2)
     sens = (config.spindle_sensitivity_mv_g * (1.0 + tol[0]),
             config.base_sensitivity_mv_g * (1.0 + tol[1]))
+    # slow sensitivity drift: a random walk over the round cuts of the experiment
+    walk = config.sensor_drift_per_round * np.random.default_rng([seed, 106]).standard_normal(
+        (n_global, 2)).sum(axis=0)
+    rise = spindle_rise(config, done + frac)
+    gain = np.empty((snapshots, 2))
+    gain[:, 0] = math.exp(walk[0]) * (
+        1.0 + config.spindle_sensor_tc_per_k * config.housing_dt_ratio * rise)
+    gain[:, 1] = math.exp(walk[1])
+    if config.wear_constant_um is None:
+        break_in = (done + frac) < BREAK_IN_END_ROUNDS
+    else:
+        break_in = np.zeros(snapshots, dtype=bool)
+    rise_mid = float(spindle_rise(config, done + 0.5))
     return RoundConditions(workpiece, material, conc, material * coolant, vb, vb_end,
-                           runout, sens)
+                           runout, sens, break_in, rise, rise_mid, gain)
 
 
 def _wear(config: MillingConfig, tool: int, s: np.ndarray, s_end: float, seed: int
@@ -180,12 +205,8 @@ def _speed_jitter(config: MillingConfig, n: int, dt: float,
 
 @dataclass(frozen=True)
 class _Plan:
-    """Per-round constants: discretised modes and filters."""
+    """Per-configuration constants: the sensor and background filters."""
 
-    tool_modes: np.ndarray
-    tool_sensor: np.ndarray
-    work_modes: np.ndarray
-    work_sensor: np.ndarray
     sensor_sos: tuple[np.ndarray, np.ndarray]
     spindle_sos: np.ndarray
     floor_sos: np.ndarray
@@ -194,12 +215,7 @@ class _Plan:
     @functools.lru_cache(maxsize=8)
     def build(cls, config: MillingConfig) -> _Plan:
         fs_int = config.fs * config.oversample
-        dt = 1.0 / fs_int
         return cls(
-            discretise_modes(config.tool_modes, dt),
-            np.array([m.sensor for m in config.tool_modes]),
-            discretise_modes(config.work_modes, dt),
-            np.array([m.sensor for m in config.work_modes]),
             (sensor_sos(config.spindle_band_hz, fs_int),
              sensor_sos(config.base_band_hz, fs_int)),
             _unit_noise_sos(config.spindle_noise_band_hz, fs_int),
@@ -223,8 +239,9 @@ def _unit_noise_sos(band_hz: float, fs: float) -> np.ndarray:
 SENSOR_AXIS = (math.cos(math.pi / 4), math.sin(math.pi / 4))
 
 
-def _snapshot(config: MillingConfig, plan: _Plan, cond: RoundConditions, k: int, seed: int,
-              tool: int, layer: int, rnd: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _snapshot(config: MillingConfig, plan: _Plan, struct: Structure, cond: RoundConditions,
+              k: int, seed: int, tool: int, layer: int, rnd: int
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Voltages (spindle, base) at fs of snapshot ``k`` and its cutting force (N)."""
     fs_int = config.fs * config.oversample
     dt = 1.0 / fs_int
@@ -251,20 +268,21 @@ def _snapshot(config: MillingConfig, plan: _Plan, cond: RoundConditions, k: int,
         config.feed_mm_min / 60.0, cond.runout_um * 1e-3,
         config.ktc * f, config.krc * f, kte * f, kre * f,
         process_damping(config, vb) * cond.material_factor, config.pd_friction,
-        plan.tool_modes, plan.tool_sensor, plan.work_modes, plan.work_sensor, ext, acc,
-        force)
+        struct.tool, struct.tool_sensor, struct.work, struct.work_sensor, struct.bearing,
+        struct.bearing_table, ext, acc, force)
     volts = []
     noise_g = (config.spindle_noise_g, config.base_noise_g)
     n_out = n_snap // config.oversample
     noise = rng.standard_normal((2, n_out))
     v = np.empty(n)
     for i in range(2):
+        sensitivity = cond.sensitivity_mv_g[i] * float(cond.sensor_gain[k, i])  # true, mV/g
         sensor_output(acc, 2 * i, SENSOR_AXIS[0], SENSOR_AXIS[1], plan.sensor_sos[i],
-                      cond.sensitivity_mv_g[i] * 1e-3 / G0, v)
+                      sensitivity * 1e-3 / G0, v)
         out = decimate(v, config.oversample)[n_run // config.oversample:]
         # sensor broadband resolution is specified over 1 Hz - 10 kHz [9]; sensor and
         # DAQ input noise are independent and white, so they add in variance
-        white = noise_g[i] * math.sqrt(config.fs / 2.0 / 1.0e4) * cond.sensitivity_mv_g[i]
+        white = noise_g[i] * math.sqrt(config.fs / 2.0 / 1.0e4) * sensitivity
         volts.append(out + math.hypot(white * 1e-3, config.daq_noise_v) * noise[i])
     return volts[0], volts[1], force[n_run:]
 
@@ -274,10 +292,11 @@ def _simulate_counts(config: MillingConfig, tool: int, layer: int, rnd: int,
                                                          dict[str, Any]]:
     cond = round_conditions(config, tool, layer, rnd, snapshots, seed)
     plan = _Plan.build(config)
+    struct = build_structure(config, cond.rise_k)
     us, ys = [], []
     f_peak = 0.0
     for k in range(snapshots):
-        u, y, force = _snapshot(config, plan, cond, k, seed, tool, layer, rnd)
+        u, y, force = _snapshot(config, plan, struct, cond, k, seed, tool, layer, rnd)
         us.append(u)
         ys.append(y)
         f_peak = max(f_peak, float(np.max(np.hypot(force[:, 0], force[:, 1]))))
@@ -312,12 +331,30 @@ def _simulate_counts(config: MillingConfig, tool: int, layer: int, rnd: int,
         "base_sensitivity_mv_g": cond.sensitivity_mv_g[1],
         "lsb_v": lsb,
         "peak_force_n": f_peak,
+        "break_in": bool(np.any(cond.break_in)),
+        "snapshot_break_in": [bool(b) for b in cond.break_in],
+        "break_in_rounds": BREAK_IN_END_ROUNDS,
+        "spindle_rise_k": [float(r) for r in cond.spindle_rise_k],
+        "structure_rise_k": cond.rise_k,
+        "bearing_mode_hz": ([struct.tool_modes[config.bearing_mode].fn,
+                             struct.tool_modes_y[config.bearing_mode].fn]
+                            if config.bearing_mode is not None else None),
+        "bearing_preload_n": _preload(config, struct.approach_m),
+        "spindle_sensor_gain": [float(g) for g in cond.sensor_gain[:, 0]],
+        "base_sensor_gain": [float(g) for g in cond.sensor_gain[:, 1]],
         "wear_constant_um": config.wear_constant_um,
         "wear_freeze_after_layer": config.wear_freeze_after_layer,
         "config_hash": config.config_hash(),
         "simulator_version": SIMULATOR_VERSION,
     }
     return cu, cy, lsb, meta
+
+
+def _preload(config: MillingConfig, approach_m: float) -> float:
+    """Axial preload (N) at a contact approach: ``Z sin(alpha) K_n delta^1.5``."""
+    alpha = math.radians(config.bearing_contact_deg)
+    return (config.bearing_balls * math.sin(alpha) * config.bearing_hertz_n_m15
+            * approach_m**1.5)
 
 
 def simulate_round(
@@ -348,7 +385,13 @@ def simulate_round(
     meta : dict
         Tool, layer, round, ``vb_um`` (wear after the round), the nuisances of the round
         and the snapshot layout (``snapshot_starts`` in samples, ``snapshot_times_s``
-        in the round).
+        in the round). Per snapshot: ``snapshot_vb_um`` (the wear),
+        ``snapshot_break_in`` (wear still in its break-in stage; ``break_in`` for the
+        round, ``break_in_rounds`` where the stage ends), ``spindle_rise_k`` (spindle
+        warm-up), ``spindle_sensor_gain`` / ``base_sensor_gain`` (true / calibrated
+        sensitivity). Per round: ``structure_rise_k``, ``bearing_mode_hz`` (x, y),
+        ``bearing_preload_n``, ``wear_constant_um``, ``wear_freeze_after_layer``,
+        ``config_hash``, ``simulator_version``.
 
     Notes
     -----

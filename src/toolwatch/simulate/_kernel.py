@@ -1,10 +1,13 @@
 """Time integration of the coupled tool/workpiece milling dynamics (numba).
 
 Each structural mode is a second-order oscillator ``m q'' + c q' + k q = F`` (mode shape
-1 at the cutting point), discretised exactly for a force held over the step
+1 at the cutting point), one per direction (x feed, y normal, each with its own
+frequency and stiffness), discretised exactly for a force held over the step
 (zero-order hold): ``s[k+1] = Phi s[k] + Gamma F[k]`` with ``s = (q, q')``. The tool
 modes carry the cutting force ``F``; the workpiece modes carry ``-F``; the chip sees
-their relative displacement, so the cut couples the two sides.
+their relative displacement, so the cut couples the two sides. One tool mode may stand
+on nonlinear (Hertzian) spindle bearings: their nonlinearity enters as a correction
+force (``integrate_cut``, Notes).
 
 The end mill is helical: a point at height ``z`` on tooth ``j`` sits at the angle
 ``phi = phi_j - k_beta z`` with ``k_beta = 2 tan(beta) / D``. Every term of the force
@@ -192,6 +195,7 @@ def integrate_cut(
     runout_mm: np.ndarray, ktc: float, krc: float, kte: float, kre: float,
     c_pd: float, mu_pd: float,
     tool: np.ndarray, tool_sensor: np.ndarray, work: np.ndarray, work_sensor: np.ndarray,
+    bearing: np.ndarray, bearing_table: np.ndarray,
     ext: np.ndarray, acc: np.ndarray, force: np.ndarray,
 ) -> None:
     """Integrate ``n_steps`` steps; fill sensor accelerations and cutting forces.
@@ -206,32 +210,62 @@ def integrate_cut(
         Coefficients (N/mm^2, N/mm); ``kte``/``kre`` include the wear-land loads.
     c_pd : float
         Process-damping coefficient per edge length, N s/mm^2.
-    tool, work : ndarray (n_modes, 9)
-        Discretised modes (``discretise_modes``); both directions x and y use them.
-    tool_sensor, work_sensor : ndarray (n_modes,)
-        Mode-shape ratios sensor / cutting point.
+    tool, work : ndarray (2, n_modes, 9)
+        Discretised modes (``discretise_modes``), x direction then y.
+    tool_sensor, work_sensor : ndarray (2, n_modes)
+        Mode-shape ratios sensor / cutting point, x then y.
+    bearing : ndarray (3,)
+        Index of the tool mode on the spindle bearings (< 0: none), the lever
+        (bearing load = lever x the mode's restoring force; the cutting point moves
+        lever x the bearing deflection) and the step of ``bearing_table`` in N.
+    bearing_table : ndarray (n,)
+        Excess deflection ``e(F) = D(F) - F / k_b`` of the bearings (m) at loads
+        ``0, step, ...`` (``_bearing.bearing_excess_table``); linear beyond the end.
     acc : ndarray (n_steps, 4), output
         Accelerations in m/s^2: spindle x, spindle y, base x, base y.
     force : ndarray (n_steps, 2), output
         Cutting force on the tool (x feed, y normal), N.
+
+    Notes
+    -----
+    Bearing mode. Its cutting-point displacement is ``q = K^-1 f + lever e(lever f)``
+    (the linear rest of the mode in series with the bearings, ``K = diag(k_x, k_y)``,
+    ``f`` its restoring force, ``e`` along the bearing load), so
+    ``m q'' + c q' + K q = F + b`` with the correction force ``b = K lever e(lever f)``.
+    ``b`` is held over each step like ``F``, evaluated at the mid-step displacement
+    ``q + q' dt / 2`` with one fixed-point pass ``f = K q - b_prev``: the ZOH stays exact
+    for the linear part; the correction carries a local error O(dt^2) of ``b`` (its
+    mid-step value) and the fixed-point error, ``|b - b_prev|`` times the bearings'
+    relative excess stiffness (a few per cent), i.e. well under 1e-3 of ``b`` at the
+    harmonics of the cut.
     """
-    nt = tool.shape[0]
-    nw = work.shape[0]
+    nt = tool.shape[1]
+    nw = work.shape[1]
     # modal states per mode and direction: displacement q and velocity v
     tq = np.zeros((nt, 2))
     tv = np.zeros((nt, 2))
     wq = np.zeros((nw, 2))
     wv = np.zeros((nw, 2))
-    # per mode: Phi, Gamma and the modal equation's c/m, k/m, 1/m, sensor ratio folded in
-    tp = np.empty((nt, 9))
-    wp = np.empty((nw, 9))
+    # per mode and direction: Phi, Gamma and the sensor ratio / dt
+    tp = np.empty((2, nt, 9))
+    wp = np.empty((2, nw, 9))
     for side, src, sens in ((tp, tool, tool_sensor), (wp, work, work_sensor)):
-        for i in range(src.shape[0]):
-            for c in range(6):
-                side[i, c] = src[i, c]
-            side[i, 6] = sens[i] / src[i, 6]
-            side[i, 7] = sens[i] * src[i, 7] / src[i, 6]
-            side[i, 8] = sens[i] * src[i, 8] / src[i, 6]
+        for d in range(2):
+            for i in range(src.shape[1]):
+                for c in range(6):
+                    side[d, i, c] = src[d, i, c]
+                side[d, i, 6] = sens[d, i] / dt
+                side[d, i, 7] = 0.0
+                side[d, i, 8] = 0.0
+    ib = int(bearing[0])
+    lever = bearing[1]
+    inv_step = 1.0 / bearing[2]
+    n_tab = bearing_table.shape[0]
+    kbx = tool[0, max(ib, 0), 8]
+    kby = tool[1, max(ib, 0), 8]
+    half = 0.5 * dt
+    bx = 0.0  # bearing correction force on mode ib, N
+    by = 0.0
     pitch = 2.0 * math.pi / flutes
     n_buf = 1
     max_delay = pitch / np.min(omega) / dt + 2.0
@@ -318,35 +352,63 @@ def integrate_cut(
             hist_x[k & mask] = px
             hist_y[k & mask] = py
         # sensor accelerations from the modal equations, then advance the modes
+        if ib >= 0:
+            # restoring force of the bearing mode at mid-step, previous correction
+            rfx = kbx * (tq[ib, 0] + half * tv[ib, 0]) - bx
+            rfy = kby * (tq[ib, 1] + half * tv[ib, 1]) - by
+            fm = math.hypot(rfx, rfy)
+            if fm > 0.0:
+                xi = fm * lever * inv_step
+                j0 = min(int(xi), n_tab - 2)
+                e = bearing_table[j0] + (xi - j0) * (bearing_table[j0 + 1]
+                                                      - bearing_table[j0])
+                g = lever * e / fm
+                bx = kbx * g * rfx
+                by = kby * g * rfy
+            else:
+                bx = 0.0
+                by = 0.0
         gx = fx + ext[k, 0]
         gy = fy + ext[k, 1]
-        acc[k, 0], acc[k, 1] = _advance(tp, tq, tv, gx, gy)
+        acc[k, 0], acc[k, 1] = _advance(tp, tq, tv, gx, gy, ib, bx, by)
         gx = -fx + ext[k, 2]
         gy = -fy + ext[k, 3]
-        acc[k, 2], acc[k, 3] = _advance(wp, wq, wv, gx, gy)
+        acc[k, 2], acc[k, 3] = _advance(wp, wq, wv, gx, gy, -1, 0.0, 0.0)
         theta += omega[k] * dt
         if theta >= two_pi:
             theta -= two_pi
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _advance(p: np.ndarray, q: np.ndarray, v: np.ndarray, gx: float, gy: float
-             ) -> tuple[float, float]:
-    """Sensor acceleration of one side under forces (gx, gy), then one ZOH step."""
+def _advance(p: np.ndarray, q: np.ndarray, v: np.ndarray, gx: float, gy: float,
+             ib: int, bx: float, by: float) -> tuple[float, float]:
+    """One ZOH step of one side under forces (gx, gy); the sensor acceleration.
+
+    ``p`` is (2, n_modes, 9), x then y; mode ``ib`` also carries the force (bx, by).
+    The acceleration returned is the mean over the step, ``sensor (v[k+1] - v[k]) / dt``
+    per mode: exactly the motion simulated, centred at mid-step like the held force
+    (evaluating ``(F - c v - k q) / m`` at the step start instead would mix the held
+    force with states half a step older: at 172 Hz that put 0.4 rad of phase error on
+    the stiff modes' share of the signal).
+    """
     sx = 0.0
     sy = 0.0
-    for i in range(p.shape[0]):
-        # sensor ratio x (F - c v - k q) / m
-        sx += p[i, 6] * gx - p[i, 7] * v[i, 0] - p[i, 8] * q[i, 0]
-        sy += p[i, 6] * gy - p[i, 7] * v[i, 1] - p[i, 8] * q[i, 1]
+    for i in range(p.shape[1]):
+        hx = gx
+        hy = gy
+        if i == ib:
+            hx += bx
+            hy += by
         q0 = q[i, 0]
         v0 = v[i, 0]
-        q[i, 0] = p[i, 0] * q0 + p[i, 1] * v0 + p[i, 4] * gx
-        v[i, 0] = p[i, 2] * q0 + p[i, 3] * v0 + p[i, 5] * gx
+        q[i, 0] = p[0, i, 0] * q0 + p[0, i, 1] * v0 + p[0, i, 4] * hx
+        v[i, 0] = p[0, i, 2] * q0 + p[0, i, 3] * v0 + p[0, i, 5] * hx
+        sx += p[0, i, 6] * (v[i, 0] - v0)
         q0 = q[i, 1]
         v0 = v[i, 1]
-        q[i, 1] = p[i, 0] * q0 + p[i, 1] * v0 + p[i, 4] * gy
-        v[i, 1] = p[i, 2] * q0 + p[i, 3] * v0 + p[i, 5] * gy
+        q[i, 1] = p[1, i, 0] * q0 + p[1, i, 1] * v0 + p[1, i, 4] * hy
+        v[i, 1] = p[1, i, 2] * q0 + p[1, i, 3] * v0 + p[1, i, 5] * hy
+        sy += p[1, i, 6] * (v[i, 1] - v0)
     return sx, sy
 
 

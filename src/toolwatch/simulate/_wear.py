@@ -18,6 +18,8 @@ PAPER_TOOLS: dict[int, tuple[int, float, int, float]] = {
 }
 BREAK_IN_UM = 100.0  # break-in (initial) wear of carbide in Ti-6Al-4V, ~0.1 mm [14]
 BREAK_IN_ROUNDS = 1.5  # break-in stage over the first round cuts [14]
+# End of the break-in stage: the break-in term at 95 % of VB_b (3 time constants).
+BREAK_IN_END_ROUNDS = 3.0 * BREAK_IN_ROUNDS
 ACCEL_POWER = 6.0  # exponent of the accelerated (tertiary) stage
 LIFE_ROUNDS = 36  # 6 layers x 6 round cuts [P]
 
