@@ -11,6 +11,8 @@ ChartResult         -- a scored stream: statistic, limit, above, run counts, ala
 PointResult         -- one streamed sample
 Contributions       -- per-feature shares of the statistic
 CalibrationWarning  -- the training set is too small for the nominal tail
+TrainingDriftWarning -- the training rounds drift (not in control)
+RECOMMENDED_CHART   -- Monitor parameters of the recommended chart (between-round covariance)
 save_monitor        -- write a trained monitor (with extractor / wear-estimate slots)
 load_monitor        -- read one back, no training data needed
 
@@ -26,6 +28,13 @@ in_control_reference    -- z̄ and C̄ averaged over the training subgroups (Eq.
 moving_window_t2        -- the paper's Hotelling T² of the subgroup means (Eq. 15)
 mewma                   -- multivariate EWMA statistic (Lowry et al. 1992)
 spe                     -- squared prediction error of the residual subspace
+
+Training check and between-round covariance
+-------------------------------------------
+training_check          -- Mann-Kendall trend test on the training round medians
+mann_kendall            -- Kendall's tau of a series against time, with its p-value
+round_covariance        -- between- and within-round covariance (scale="rounds")
+RoundCovariance         -- its result
 
 Control limits
 --------------
@@ -46,6 +55,9 @@ Run lengths
 arl_simulate            -- ARL on iid Gaussian streams
 arl_bootstrap           -- ARL on block-bootstrap resamples of the training stream
 mewma_arl               -- zero-state ARL of a p-variate MEWMA chart
+conditional_arl0        -- distribution of the conditional ARL0 by a round bootstrap
+arl_rounds              -- ARL of a fixed chart on streams of resampled whole rounds
+exact_round_arl         -- the same, exactly, by a Markov chain over rounds
 ArlEstimate             -- an ARL with its standard error and censoring
 
 Figures
@@ -62,6 +74,7 @@ from toolwatch.monitor._charts import (
     spe,
     subgroup_statistics,
 )
+from toolwatch.monitor._conditional import arl_rounds, conditional_arl0, exact_round_arl
 from toolwatch.monitor._limits import (
     bootstrap_limit,
     chi2_limit,
@@ -70,14 +83,23 @@ from toolwatch.monitor._limits import (
     kde_bandwidth,
     kde_limit,
 )
-from toolwatch.monitor._monitor import Monitor, load_monitor
+from toolwatch.monitor._monitor import RECOMMENDED_CHART, Monitor, load_monitor
 from toolwatch.monitor._pca import PcaModel, pca
 from toolwatch.monitor._persist import save_monitor
 from toolwatch.monitor._plot import plot_chart, plot_contributions
-from toolwatch.monitor._results import CalibrationWarning, ChartResult, Contributions, PointResult
+from toolwatch.monitor._results import (
+    CalibrationWarning,
+    ChartResult,
+    Contributions,
+    PointResult,
+    TrainingDriftWarning,
+)
+from toolwatch.monitor._rounds import RoundCovariance, round_covariance
 from toolwatch.monitor._rules import alarm_index, run_counts
+from toolwatch.monitor._trend import mann_kendall, training_check
 
 __all__ = [
+    "RECOMMENDED_CHART",
     "ArlEstimate",
     "CalibrationWarning",
     "ChartResult",
@@ -85,25 +107,33 @@ __all__ = [
     "Monitor",
     "PcaModel",
     "PointResult",
+    "RoundCovariance",
+    "TrainingDriftWarning",
     "alarm_index",
     "arl_bootstrap",
+    "arl_rounds",
     "arl_simulate",
     "bootstrap_limit",
     "chi2_limit",
+    "conditional_arl0",
+    "exact_round_arl",
     "f_limit",
     "in_control_reference",
     "jackson_mudholkar_limit",
     "kde_bandwidth",
     "kde_limit",
     "load_monitor",
+    "mann_kendall",
     "mewma",
     "mewma_arl",
     "moving_window_t2",
     "pca",
     "plot_chart",
     "plot_contributions",
+    "round_covariance",
     "run_counts",
     "save_monitor",
     "spe",
     "subgroup_statistics",
+    "training_check",
 ]

@@ -55,7 +55,7 @@ class ArlEstimate:
 
 def run_lengths(
     engine: Engine,
-    draw: Callable[[int, int], np.ndarray],
+    draw: Callable[[int, int], np.ndarray] | None,
     ucl: float,
     run_length: int = 7,
     rule: str = "successive",
@@ -65,6 +65,7 @@ def run_lengths(
     chunk_multiple: int = 1,
     prefill: Callable[[int, int], np.ndarray] | None = None,
     dim: int = 1,
+    draw_active: Callable[[np.ndarray, int], np.ndarray] | None = None,
 ) -> np.ndarray:
     """Run lengths of ``n_reps`` replicate streams drawn by ``draw(n_streams, length)``.
 
@@ -72,11 +73,22 @@ def run_lengths(
     ``prefill`` (default ``draw``) fills a moving window before the first monitored
     sample. Streams are advanced chunk by chunk; those that have alarmed are dropped. A
     stream with no alarm within ``max_len`` gets run length ``max_len + 1``.
+    ``draw_active(ids, length)``, when given, replaces both: it is told which replicate
+    streams are still running, so a stream can continue where its last chunk ended
+    (whole resampled rounds, :class:`RoundStream`).
     """
     m = check_rule(rule, run_length, rule_window)
     rl = np.full(n_reps, max_len + 1, dtype=np.int64)
     active = np.arange(n_reps)
-    state = engine.fast_init(draw if prefill is None else prefill, n_reps)
+
+    def sample(n: int, length: int) -> np.ndarray:
+        if draw_active is not None:
+            return draw_active(active, length)
+        assert draw is not None, "run_lengths needs draw or draw_active"
+        return draw(n, length)
+
+    first = prefill if prefill is not None and draw_active is None else sample
+    state = engine.fast_init(first, n_reps)
     run = np.zeros(n_reps, dtype=np.int64)
     flags = np.zeros((n_reps, m - 1), dtype=bool)
     pos, grow = 0, _FIRST_CHUNK
@@ -84,7 +96,7 @@ def run_lengths(
         length = max(16, min(grow, _CELLS // (active.size * max(dim, 1))))
         length = min(-(-length // chunk_multiple) * chunk_multiple, max_len - pos)
         grow *= 2
-        stat, state = engine.fast(draw(active.size, length), state)
+        stat, state = engine.fast(sample(active.size, length), state)
         above = stat > ucl
         idx = np.arange(length)
         if rule == "successive":

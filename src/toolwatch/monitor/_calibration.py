@@ -29,6 +29,7 @@ logger = logging.getLogger(__name__)
 
 
 def block_length(mon: Monitor, n: int) -> int:
+    """Block of the bootstrap limit and ARL (and of pseudo-rounds without groups)."""
     if mon.block_length is not None:
         b = int(mon.block_length)
     elif mon.chart == "t2":
@@ -49,10 +50,20 @@ def subgroup_bias(mon: Monitor, n: int) -> float:
 
 
 def control_limit(mon: Monitor, stat: np.ndarray) -> float:
+    r"""The upper control limit from the training statistic, by ``mon.limit``.
+
+    For ``scale="rounds"`` the KDE and bootstrap limits use the full-window training
+    points only (the matrix is that of a ``w``-sample mean), χ² is :math:`\chi^2_{p}`
+    and F is the Phase-II limit of one new observation against ``m`` training round
+    means, :math:`p (m+1)(m-1) / (m (m-p))\, F_{p, m-p}` (Montgomery 2013, Sec. 11.3).
+    """
     q = 1.0 - float(mon.alpha)
     n = len(stat)
     if is_number(mon.limit):
         return float(mon.limit)
+    w = int(mon.window)
+    if mon.chart == "t2" and mon.scale == "rounds" and n > w:
+        stat = stat[w - 1 :]
     if mon.limit == "kde":
         return kde_limit(stat, q, mon.bandwidth)
     if mon.limit == "bootstrap":
@@ -69,7 +80,16 @@ def control_limit(mon: Monitor, stat: np.ndarray) -> float:
     p = int(eng.W.shape[1])  # the rank kept (fewer than R' after singular="drop")
     if mon.chart == "mewma":
         return chi2_limit(p, q)
-    c, w = subgroup_bias(mon, n), int(mon.window)
+    if mon.scale == "rounds":
+        if mon.limit == "chi2":
+            return chi2_limit(p, q)
+        m = int(mon.n_rounds_)
+        if m <= p:
+            raise DataError(f"the F limit of scale='rounds' needs more training rounds ({m}) "
+                            f"than components ({p}); keep fewer components or use "
+                            "limit='kde'")
+        return float(p * (m + 1) * (m - 1) / (m * (m - p)) * stats.f.ppf(q, p, m - p))
+    c = subgroup_bias(mon, n)
     factor = 1.0 / c if mon.scale == "subgroup" else mon.n_components_ / (c * w)
     if mon.limit == "chi2":
         return chi2_limit(p, q, factor)
@@ -82,6 +102,9 @@ def control_limit(mon: Monitor, stat: np.ndarray) -> float:
 
 
 def effective_sample_size(mon: Monitor, n: int) -> float:
+    """Roughly independent training values behind the limit (rounds for ``"rounds"``)."""
+    if mon.chart == "t2" and mon.scale == "rounds":
+        return float(mon.n_rounds_)
     if mon.chart == "t2":
         return n / int(mon.window)
     if mon.chart == "mewma":

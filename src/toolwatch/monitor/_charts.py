@@ -17,7 +17,7 @@ from toolwatch.monitor._ordered import ordered_matmul, ordered_sum_squares, orde
 
 logger = logging.getLogger(__name__)
 
-T2_SCALES = ("paper", "subgroup")
+T2_SCALES = ("paper", "subgroup", "rounds")
 
 
 def _as_matrix(t: object, name: str = "t") -> np.ndarray:
@@ -198,8 +198,11 @@ def t2_factor(scale: str, n_components: int, nk: np.ndarray) -> np.ndarray:
 
     ``"paper"``: :math:`R'` as Eq. 15 writes it; ``"subgroup"``: the subgroup size
     :math:`n_k`, the usual Hotelling factor, which makes the in-control distribution the
-    same for the growing and the sliding windows.
+    same for the growing and the sliding windows; ``"rounds"``: 1, because the matrix is
+    then already the covariance of a window mean (:func:`rounds_reference`).
     """
+    if scale == "rounds":
+        return np.ones(nk.shape)
     if scale == "paper":
         return np.full(nk.shape, float(n_components))
     if scale == "subgroup":
@@ -259,8 +262,9 @@ def moving_window_t2(
         In-control mean and covariance, from :func:`in_control_reference` (Eq. 14).
     window : int, default 20
         Window length ``w``.
-    scale : {"paper", "subgroup"}, default "paper"
-        Factor in front of the quadratic form: ``R'`` (Eq. 15) or the subgroup size.
+    scale : {"paper", "subgroup", "rounds"}, default "paper"
+        Factor in front of the quadratic form: ``R'`` (Eq. 15), the subgroup size, or 1
+        (``C_bar`` is then the window-mean covariance of :func:`rounds_reference`).
     history : ndarray, shape (h, R'), optional
         Samples that came before ``t`` (only the last ``w - 1`` are used), so a monitoring
         stream continues the training windows.

@@ -17,10 +17,18 @@ from sklearn.base import BaseEstimator
 
 from toolwatch._errors import DataError, NotFittedError
 from toolwatch.monitor._arl import ArlEstimate, arl_simulate
-from toolwatch.monitor._calibration import arl_kwargs, arl_report, control_limit, tail_report
+from toolwatch.monitor._calibration import (
+    arl_kwargs,
+    arl_report,
+    block_length,
+    control_limit,
+    tail_report,
+)
 from toolwatch.monitor._charts import in_control_reference, whitening
+from toolwatch.monitor._conditional import conditional_arl0
+from toolwatch.monitor._contrib import contributions as chart_contributions
 from toolwatch.monitor._engines import Engine, MewmaEngine, SpeEngine, T2Engine
-from toolwatch.monitor._limits import check_quantile
+from toolwatch.monitor._params import MAX_PSEUDO_ROUNDS, RECOMMENDED_CHART, validate_params
 from toolwatch.monitor._pca import PcaModel, pca, standardization
 from toolwatch.monitor._persist import (
     monitor_from_dict,
@@ -33,20 +41,18 @@ from toolwatch.monitor._results import (
     ChartResult,
     Contributions,
     PointResult,
+    TrainingDriftWarning,
     check_matrix,
     check_times,
-    is_number,
 )
+from toolwatch.monitor._rounds import rounds_reference
 from toolwatch.monitor._rules import check_rule, run_counts
+from toolwatch.monitor._trend import block_ids, round_ids, training_check
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["CalibrationWarning", "ChartResult", "Contributions", "Monitor", "PointResult",
-           "load_monitor"]
-
-CHARTS = ("t2", "mewma", "spe")
-LIMITS = ("kde", "f", "chi2", "bootstrap", "jm")
-
+           "RECOMMENDED_CHART", "TrainingDriftWarning", "load_monitor"]
 
 class Monitor(BaseEstimator):
     """Tool condition monitor: standardise, PCA, control chart, limit and run rule.
@@ -64,8 +70,12 @@ class Monitor(BaseEstimator):
         Cumulative variance fraction to keep, or a number of components.
     window : int, default 20
         Moving-window length ``w`` of the T² chart.
-    scale : {"paper", "subgroup"}, default "paper"
-        Factor of Eq. 15: ``R'`` as written, or the subgroup size ``n_k``.
+    scale : {"paper", "subgroup", "rounds"}, default "paper"
+        ``"paper"``: Eq. 13-15 as written (factor ``R'``, ``C̄`` of Eq. 14);
+        ``"subgroup"``: factor ``n_k``; ``"rounds"`` (the recommended chart, needs
+        ``groups`` in :meth:`fit`): ``C̄`` replaced by the covariance of a window mean
+        with the variation between rounds in it, :math:`M_w = \\hat\\Sigma_B +
+        \\hat\\Sigma_W / w` (:func:`round_covariance`), factor 1.
     lam : float, default 0.1
         MEWMA smoothing constant.
     mewma_covariance : {"asymptotic", "exact"}, default "asymptotic"
@@ -93,6 +103,16 @@ class Monitor(BaseEstimator):
         Mean shift for ARL1, in in-control standard deviations along the first component.
     arl_reps, arl_max_len : int
         Replicate streams and their length cap for the ARL estimates.
+    training_check : bool, default True
+        Run the Mann-Kendall trend test on the training rounds (``training_check_``)
+        and warn (:class:`TrainingDriftWarning`) when they drift.
+    trend_alpha : float, default 0.05
+        Family-wise level of that test (Bonferroni over the series tested).
+    arl_boot : int, default 40
+        Bootstrap refits over training rounds for the conditional ARL0 distribution
+        (0: none; only with ``arl=True``).
+    arl_boot_reps : int, default 20
+        Replicate streams per refit.
     random_state : int, default 0
 
     Attributes
@@ -118,6 +138,27 @@ class Monitor(BaseEstimator):
         warning when the training set is too small for the tail. Both are plug-in
         estimates (the training estimates taken as the truth), so ARL0 is an upper bound
         for a small training set.
+    training_check_ : dict
+        The training check (:func:`training_check`): per series its Kendall tau,
+        p-value and direction, the names of what drifts and the warning text.
+    n_rounds_ : int
+        Training rounds (``groups``), or pseudo-rounds of ``block_length`` consecutive
+        samples without groups.
+    between_round_covariance_, within_round_covariance_ : ndarray or None
+        :math:`\\hat\\Sigma_B`, :math:`\\hat\\Sigma_W` of the chart input
+        (``scale="rounds"`` only).
+    arl0_plugin_ : float
+        Reported in-control ARL with the chart taken as the truth: on streams of
+        resampled training rounds when the round bootstrap ran, else the block bootstrap.
+    arl0_q10_, arl0_median_ : float
+        10 % quantile and median of the conditional ARL0 over round-bootstrap refits
+        (NaN without it); ``arl0_distribution_`` holds every refit's value. These are the
+        figures to quote; see :func:`conditional_arl0`.
+    extractor_ : dict or None
+        The feature extractor's configuration (opaque; set by whoever trains from a
+        feature table) so that a service needs nothing else.
+    wear_estimate_ : dict or None
+        The wear estimate (opaque; filled by ``monitor/_wear.py``), saved with the file.
     dropped_components_ : tuple of int
         With ``singular="drop"``: the chart-input variables involved in the null
         directions of a singular covariance (the directions, not these variables, are
@@ -153,6 +194,10 @@ class Monitor(BaseEstimator):
         arl_noncentrality: float = 1.0,
         arl_reps: int = 100,
         arl_max_len: int = 10000,
+        training_check: bool = True,
+        trend_alpha: float = 0.05,
+        arl_boot: int = 40,
+        arl_boot_reps: int = 20,
         random_state: int = 0,
     ) -> None:
         self.chart = chart
@@ -174,44 +219,20 @@ class Monitor(BaseEstimator):
         self.arl_noncentrality = arl_noncentrality
         self.arl_reps = arl_reps
         self.arl_max_len = arl_max_len
+        self.training_check = training_check
+        self.trend_alpha = trend_alpha
+        self.arl_boot = arl_boot
+        self.arl_boot_reps = arl_boot_reps
         self.random_state = random_state
 
     # ------------------------------------------------------------------ validation
     def _validate_params(self) -> None:
-        if self.chart not in CHARTS:
-            raise DataError(f"chart must be one of {CHARTS}, got {self.chart!r}")
-        check_quantile(self.alpha, "alpha", "0.001 for a 0.1 % false-alarm level")
-        if not (is_number(self.limit) or self.limit in LIMITS):
-            raise DataError(f"limit must be one of {LIMITS} or a number, got {self.limit!r}")
-        if self.limit == "jm" and self.chart != "spe":
-            raise DataError("limit='jm' (Jackson-Mudholkar) is for chart='spe' only")
-        if self.limit == "f" and self.chart != "t2":
-            raise DataError(f"limit='f' is defined for chart='t2' only, not {self.chart!r}")
-        if self.chart == "spe" and not self.pca:
-            raise DataError("chart='spe' needs pca=True: the SPE lives in the residual subspace")
-        if isinstance(self.window, bool) or not isinstance(self.window, int | np.integer) or (
-            self.window < 1
-        ):
-            raise DataError(f"window must be a positive integer, got {self.window!r}")
-        if self.scale not in ("paper", "subgroup"):
-            raise DataError(f"scale must be 'paper' or 'subgroup', got {self.scale!r}")
-        if not (is_number(self.lam) and 0.0 < float(self.lam) <= 1.0):
-            raise DataError(f"lam must be in (0, 1], got {self.lam!r}")
-        if self.mewma_covariance not in ("asymptotic", "exact"):
-            raise DataError(
-                f"mewma_covariance must be 'asymptotic' or 'exact', got {self.mewma_covariance!r}"
-            )
-        if self.singular not in ("raise", "drop"):
-            raise DataError(f"singular must be 'raise' or 'drop', got {self.singular!r}")
-        check_rule(self.rule, self.run_length, self.rule_window)
-        if self.block_length is not None and (
-            isinstance(self.block_length, bool) or int(self.block_length) < 1
-        ):
-            raise DataError(f"block_length must be a positive integer, got {self.block_length!r}")
+        validate_params(self)
 
     # ------------------------------------------------------------------ fitting
     def fit(
-        self, X: object, times: object = None, feature_names: list[str] | None = None
+        self, X: object, times: object = None, feature_names: list[str] | None = None,
+        groups: object = None,
     ) -> Monitor:
         """Learn the in-control model and the limit from the training stream.
 
@@ -223,6 +244,12 @@ class Monitor(BaseEstimator):
             Time of each sample (kept for the stream's last time).
         feature_names : list of str, optional
             Names of the ``R`` features, used by :meth:`contributions`.
+        groups : array_like, shape (P1,), optional
+            The round (cut) of every training sample, any labels (scikit-learn's
+            ``groups``). Needed by ``scale="rounds"``; used by the training check and the
+            ARL0 bootstrap, which otherwise take consecutive blocks of
+            ``block_length`` samples as pseudo-rounds (longer blocks where that would
+            give more than 50).
 
         Returns
         -------
@@ -240,6 +267,21 @@ class Monitor(BaseEstimator):
         )
         if n < 3:
             raise DataError(f"training has {n} samples; a monitor needs many more (say 100+)")
+        if groups is None and self.scale == "rounds":
+            raise DataError(
+                "scale='rounds' needs the round of every training row: fit(X, groups=rounds) "
+                "(on the command line --group-by, default the layer and round columns)"
+            )
+        if groups is not None:
+            self._round_ids = round_ids(groups, n)
+            grouping = "groups"
+        else:
+            b = max(block_length(self, n), -(-n // MAX_PSEUDO_ROUNDS))
+            self._round_ids = block_ids(n, b)
+            grouping = f"blocks of {b} samples"
+        self.n_rounds_ = int(self._round_ids.max()) + 1
+        self.extractor_: dict[str, Any] | None = None
+        self.wear_estimate_: dict[str, Any] | None = None
         if self.pca:
             self.pca_: PcaModel | None = pca(Xa, self.n_components)
             self.mean_, self.scale_ = self.pca_.mean, self.pca_.scale
@@ -273,10 +315,69 @@ class Monitor(BaseEstimator):
             "last_time": None if t is None else float(t[-1]),
         }
         self.state_ = json.loads(json.dumps(self.train_state_))
+        self.training_check_ = self._training_check(u, names, grouping)
         self.arl_report_ = arl_report(self, u) if self.arl else tail_report(self)
+        if self.arl and self.arl_boot:
+            self.arl_report_["arl0_conditional"] = conditional_arl0(
+                self, Xa, self._round_ids, int(self.arl_boot), int(self.arl_boot_reps),
+                int(self.arl_max_len), self.random_state,
+            )
+        del self._round_ids
+        if self.training_check_.get("warning"):
+            warnings.warn(self.training_check_["warning"], TrainingDriftWarning, stacklevel=2)
         if self.arl_report_.get("warning"):
             warnings.warn(self.arl_report_["warning"], CalibrationWarning, stacklevel=2)
         return self
+
+    def _training_check(self, u: np.ndarray, names: list[str], grouping: str) -> dict[str, Any]:
+        if not self.training_check:
+            return {"test": None, "in_control": None, "warning": None, "drifting": []}
+        loadings = None if self.pca_ is None else self.pca_.loadings
+        if self.chart == "spe":  # its input is x'; test the component scores x' P'
+            assert loadings is not None
+            u = u @ loadings
+        report = training_check(u, self.train_statistic_, self._round_ids, names,
+                                float(self.trend_alpha), loadings, self.feature_names_in_,
+                                grouping)
+        if report.get("note"):
+            logger.info(report["note"])
+        return report
+
+    # ------------------------------------------------------------------ reported ARL0
+    def _conditional(self) -> dict[str, Any] | None:
+        self._check_fitted()
+        c = self.arl_report_.get("arl0_conditional")
+        return c if isinstance(c, dict) and c.get("values") else None
+
+    @property
+    def arl0_plugin_(self) -> float:
+        """Plug-in in-control ARL (samples): the chart taken as the truth."""
+        c = self._conditional()
+        if c is not None:
+            return float(c["plugin"]["arl"])
+        rep = self.arl_report_
+        for key in ("arl0_bootstrap", "arl0_simulation"):
+            if isinstance(rep.get(key), dict):
+                return float(rep[key]["arl"])
+        return float("nan")
+
+    @property
+    def arl0_distribution_(self) -> np.ndarray:
+        """Conditional ARL0 of every round-bootstrap refit (empty without the bootstrap)."""
+        c = self._conditional()
+        return np.asarray([] if c is None else c["values"], dtype=float)
+
+    @property
+    def arl0_q10_(self) -> float:
+        """10 % quantile of the conditional ARL0 distribution (NaN without it)."""
+        c = self._conditional()
+        return float("nan") if c is None else float(c["q10"])
+
+    @property
+    def arl0_median_(self) -> float:
+        """Median of the conditional ARL0 distribution (NaN without it)."""
+        c = self._conditional()
+        return float("nan") if c is None else float(c["median"])
 
     @property
     def threshold_(self) -> float:
@@ -305,10 +406,18 @@ class Monitor(BaseEstimator):
             eng.sim_mean, eng.sim_cov = np.zeros(lam_res.size), np.diag(lam_res)
             return eng
         sim_mean, sim_cov = u.mean(axis=0), np.atleast_2d(np.cov(u.T))
+        self.between_round_covariance_ = self.within_round_covariance_ = None
+        if self.chart == "t2" and self.scale == "rounds":
+            z_bar, C_bar, rc = rounds_reference(u, self._round_ids, self.window)
+            self.z_bar_, self.C_bar_ = z_bar, C_bar
+            self.between_round_covariance_ = rc.between_component
+            self.within_round_covariance_ = rc.within
+        elif self.chart == "t2":
+            z_bar, C_bar = in_control_reference(u, self.window)  # Eq. 14
+            self.z_bar_, self.C_bar_ = z_bar, C_bar
         if self.chart == "t2":
-            self.z_bar_, self.C_bar_ = in_control_reference(u, self.window)  # Eq. 14
-            W, self.dropped_components_ = whitening(self.C_bar_, self.singular, names)
-            t2 = T2Engine(self.z_bar_, W, int(self.window), self.scale)
+            W, self.dropped_components_ = whitening(C_bar, self.singular, names)
+            t2 = T2Engine(z_bar, W, int(self.window), self.scale)
             t2.sim_mean, t2.sim_cov = sim_mean, sim_cov
             return t2
         self.z_bar_, self.C_bar_ = sim_mean, sim_cov
@@ -456,57 +565,13 @@ class Monitor(BaseEstimator):
     def contributions(self, X: object, index: int | None = None) -> Contributions:
         """Which original features drive the statistic of each monitored sample.
 
-        Parameters
-        ----------
-        X : array_like, shape (n, R)
-            Monitoring samples, as given to :meth:`score`.
-        index : int, optional
-            The point to read by default (the alarm of ``score(X)`` if not given).
-
-        Returns
-        -------
-        Contributions
-            ``values`` of shape (n, R); each row sums to the statistic.
-
-        Notes
-        -----
-        For T² and MEWMA with deviation :math:`d` of the chart input (:math:`z_k - \\bar z`
-        or :math:`Z_i`), factor :math:`g` and in-control matrix :math:`M` (:math:`\\bar C`
-        or :math:`\\Sigma_Z`), the statistic :math:`g\\, d M^{-1} d^T` splits over the
-        standardised features as
-
-        .. math:: c_j = g\\, (d P'^T)_j\\, (d M^{-1} P'^T)_j, \\qquad \\sum_j c_j = T^2,
-
-        using :math:`P'^T P' = I` (Kourti & MacGregor 1996); a contribution can be
-        negative. Without PCA, :math:`P' = I`. For SPE, :math:`c_j = e_j^2`, the squared
-        residual of feature ``j``.
-
-        References
-        ----------
-        .. [1] T. Kourti, J. F. MacGregor, "Multivariate SPC methods for process and
-           product monitoring", *J. Quality Technology* 28(4), 409-428, 1996.
+        ``values[i, j]`` is feature ``j``'s share of the statistic of sample ``i``; each
+        row sums to it (Kourti & MacGregor 1996). See :func:`toolwatch.monitor._contrib.
+        contributions` for the decomposition. ``index`` is the point read by default (the
+        alarm of ``score(X)`` if not given).
         """
         self._check_fitted()
-        Xa = self._check_X(X)
-        u = self._chart_input(Xa)
-        eng = self.engine_
-        state = self.train_state_["engine"]
-        if isinstance(eng, SpeEngine):
-            values = eng.residuals(u) ** 2
-        else:
-            d, g = eng.deviations(u, state)
-            Minv = eng.W @ eng.W.T
-            back, fwd = d, d @ Minv
-            if self.pca_ is not None:
-                P = self.pca_.loadings
-                back, fwd = d @ P.T, fwd @ P.T
-            values = g[:, None] * back * fwd
-        res = self.score(Xa)
-        stat = res.statistic
-        if index is None:
-            index = res.alarm_index
-        return Contributions(values, list(self.feature_names_in_), stat, index, self.chart)
-
+        return chart_contributions(self, X, index)
 
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict[str, Any]:

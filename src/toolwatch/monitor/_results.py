@@ -14,6 +14,10 @@ class CalibrationWarning(UserWarning):
     """The training set is too small to place the control limit where it claims to be."""
 
 
+class TrainingDriftWarning(UserWarning):
+    """The training data drift over their rounds: they are not in control (break-in)."""
+
+
 @dataclass
 class ChartResult:
     """A monitored stream: statistic, limit, exceedances and the alarm.

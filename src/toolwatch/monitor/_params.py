@@ -1,0 +1,66 @@
+"""The monitor's parameters: the accepted values, the recommended chart, and their check."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from toolwatch._errors import DataError
+from toolwatch.monitor._charts import T2_SCALES
+from toolwatch.monitor._limits import check_quantile
+from toolwatch.monitor._results import is_number
+from toolwatch.monitor._rules import check_rule
+
+if TYPE_CHECKING:
+    from toolwatch.monitor._monitor import Monitor
+
+CHARTS = ("t2", "mewma", "spe")
+#: The recommended chart: the moving-window T² with the between-round covariance
+#: (``scale="rounds"``, fit with ``groups``) and the Phase-II F limit over the training
+#: rounds, which holds the estimation error of a covariance from ``m`` round means.
+RECOMMENDED_CHART: dict[str, Any] = {"chart": "t2", "scale": "rounds", "limit": "f"}
+#: Without ``groups``, training is cut into at most this many consecutive blocks.
+MAX_PSEUDO_ROUNDS = 50
+LIMITS = ("kde", "f", "chi2", "bootstrap", "jm")
+
+
+def validate_params(mon: Monitor) -> None:
+    """Check the constructor arguments (at the start of ``fit``, scikit-learn style)."""
+    if mon.chart not in CHARTS:
+        raise DataError(f"chart must be one of {CHARTS}, got {mon.chart!r}")
+    check_quantile(mon.alpha, "alpha", "0.001 for a 0.1 % false-alarm level")
+    if not (is_number(mon.limit) or mon.limit in LIMITS):
+        raise DataError(f"limit must be one of {LIMITS} or a number, got {mon.limit!r}")
+    if mon.limit == "jm" and mon.chart != "spe":
+        raise DataError("limit='jm' (Jackson-Mudholkar) is for chart='spe' only")
+    if mon.limit == "f" and mon.chart != "t2":
+        raise DataError(f"limit='f' is defined for chart='t2' only, not {mon.chart!r}")
+    if mon.chart == "spe" and not mon.pca:
+        raise DataError("chart='spe' needs pca=True: the SPE lives in the residual subspace")
+    if isinstance(mon.window, bool) or not isinstance(mon.window, int | np.integer) or (
+        mon.window < 1
+    ):
+        raise DataError(f"window must be a positive integer, got {mon.window!r}")
+    if mon.scale not in T2_SCALES:
+        raise DataError(f"scale must be one of {T2_SCALES}, got {mon.scale!r}")
+    if mon.scale == "rounds" and mon.chart != "t2":
+        raise DataError(f"scale='rounds' is for chart='t2', not {mon.chart!r}")
+    check_quantile(mon.trend_alpha, "trend_alpha", "0.05")
+    if isinstance(mon.arl_boot, bool) or not isinstance(mon.arl_boot, int | np.integer) or (
+        mon.arl_boot < 0 or mon.arl_boot == 1
+    ):
+        raise DataError(f"arl_boot must be 0 (none) or an integer >= 2, got {mon.arl_boot!r}")
+    if not (is_number(mon.lam) and 0.0 < float(mon.lam) <= 1.0):
+        raise DataError(f"lam must be in (0, 1], got {mon.lam!r}")
+    if mon.mewma_covariance not in ("asymptotic", "exact"):
+        raise DataError(
+            f"mewma_covariance must be 'asymptotic' or 'exact', got {mon.mewma_covariance!r}"
+        )
+    if mon.singular not in ("raise", "drop"):
+        raise DataError(f"singular must be 'raise' or 'drop', got {mon.singular!r}")
+    check_rule(mon.rule, mon.run_length, mon.rule_window)
+    if mon.block_length is not None and (
+        isinstance(mon.block_length, bool) or int(mon.block_length) < 1
+    ):
+        raise DataError(f"block_length must be a positive integer, got {mon.block_length!r}")
