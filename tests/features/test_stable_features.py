@@ -263,3 +263,16 @@ def test_structure_that_does_not_match_the_extractor_is_one_line_error():
         _extractor(structure="life").extract(*_segment(11), FS)
     with pytest.raises(DataError, match="structure must be"):
         NofrfExtractor(structure="round")
+
+
+def test_the_operating_point_warning_is_summarised_with_its_ratio():
+    from toolwatch.extract import warning_summary
+
+    ex = _extractor().with_structure(_structure())
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _, info = ex.extract_info(*_segment(7, level=0.3), FS)
+    text = "\n".join(f"{w.category.__name__}: {w.message}" for w in caught)
+    assert warning_summary([text, None]) == [
+        "1 of 2 segments: Volterra series not converging at the excitation amplitude, "
+        f"ratio up to {info['convergence_ratio']:.3g}"]
