@@ -125,6 +125,9 @@ def test_too_few_lives_for_the_coverage_give_an_infinite_interval():
         est = WearEstimator(n_components=2, weighting="life").fit(X, vb, g)
     lo, hi = est.predict_interval(X[:3])
     assert np.isneginf(lo).all() and np.isposinf(hi).all()
+    with pytest.warns(UnboundedIntervalWarning, match="give no finite life-weighted"):
+        res = leave_one_life_out(X, vb, g, n_components=2)
+    assert res.unbounded == 1.0 and res.coverage == 1.0
     lo, hi = WearEstimator(n_components=2, weighting="point").fit(X, vb, g).predict_interval(X[:3])
     assert np.isfinite(lo).all() and np.isfinite(hi).all() and (lo < hi).all()
 

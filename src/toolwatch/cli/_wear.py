@@ -46,10 +46,11 @@ def wear_train(
     n_comp = int(components) if components >= 1 else components
     est = WearEstimator(n_components=n_comp, alpha=alpha, log=log, coverage=coverage,
                         weighting=weighting, limit=limit, run_length=run_length)
-    with warnings.catch_warnings(record=True) as caught:
+    caught: list[warnings.WarningMessage] = []
+    with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always", UnboundedIntervalWarning)
         est.fit(rows.X, vb, groups, feature_names=rows.names)
-    notes = [str(w.message) for w in caught if issubclass(w.category, UnboundedIntervalWarning)]
+        caught += seen
     if mon is not None and list(mon.feature_names_in_) != list(est.feature_names_in_):
         from toolwatch._errors import DataError
 
@@ -61,16 +62,21 @@ def wear_train(
         "wear_file": str(out), "n_rows": int(len(vb)), "lives": [str(v) for v in est.lives_],
         "n_features": est.n_features_in_, "n_components": int(est.components_.shape[1]),
         "coverage": coverage, "weighting": weighting, "limit": limit,
-        "run_length": run_length, "warnings": notes}
+        "run_length": run_length, "warnings": []}
     if mon is not None and monitor_file is not None:
         save_monitor(monitor_file, mon, {"wear_estimate": est.to_dict()})
         summary["monitor"] = str(monitor_file)
     if cv:
-        res = leave_one_life_out(rows.X, vb, groups, n_components=n_comp, alpha=alpha, log=log,
-                                 coverage=coverage, weighting=weighting, limit=limit,
-                                 run_length=run_length)
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always", UnboundedIntervalWarning)
+            res = leave_one_life_out(rows.X, vb, groups, n_components=n_comp, alpha=alpha,
+                                     log=log, coverage=coverage, weighting=weighting,
+                                     limit=limit, run_length=run_length)
+            caught += seen
         summary["leave_one_life_out"] = {k: v for k, v in res.to_dict().items()
                                          if k != "predictions"}
+    notes = [str(w.message) for w in caught if issubclass(w.category, UnboundedIntervalWarning)]
+    summary["warnings"] = notes
     if as_json:
         emit_json(summary)
         return
@@ -82,7 +88,9 @@ def wear_train(
         loo = summary["leave_one_life_out"]
         assert isinstance(loo, dict)
         typer.echo(f"leave one life out: median |error| {loo['median_abs_error']:.1f} µm, "
-                   f"coverage {loo['coverage']:.1%} (nominal {coverage:.0%})")
+                   f"coverage {loo['coverage']:.1%} (nominal {coverage:.0%})"
+                   + (f", {loo['unbounded']:.0%} of the rows unbounded" if loo["unbounded"]
+                      else ""))
         for life in loo["lives"]:
             at = "-" if life["alarm_index"] is None else (
                 f"row {life['alarm_index']} (VB {life['alarm_vb']:.0f} µm)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -12,6 +13,7 @@ from toolwatch._errors import DataError
 from toolwatch.monitor._rules import run_counts
 from toolwatch.monitor._wear import (
     LifeSums,
+    UnboundedIntervalWarning,
     WearEstimator,
     _transform,
     check_features,
@@ -41,9 +43,13 @@ class LifeOutResult:
     median_abs_error : float
         Median of ``|estimate - vb|`` over every left-out row (µm).
     coverage : float
-        Share of left-out rows whose interval holds the measured VB.
+        Share of left-out rows whose interval holds the measured VB (an unbounded
+        interval holds it trivially: read ``unbounded``).
     nominal_coverage, limit : float
         The interval's nominal coverage and the alarm's wear limit.
+    unbounded : float
+        Share of left-out rows with an infinite bound (life weighting with fewer than
+        ``coverage / (1 - coverage)`` training lives; then ``coverage`` says nothing).
     """
 
     predictions: pd.DataFrame
@@ -52,6 +58,7 @@ class LifeOutResult:
     coverage: float
     nominal_coverage: float
     limit: float
+    unbounded: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON types; infinite bounds as None."""
@@ -59,6 +66,7 @@ class LifeOutResult:
         lives = self.lives.astype(object)
         return {"median_abs_error": self.median_abs_error, "coverage": self.coverage,
                 "nominal_coverage": self.nominal_coverage, "limit": self.limit,
+                "unbounded": self.unbounded,
                 "lives": lives.where(lives.notna(), None).to_dict(orient="records"),
                 "predictions": pred.where(pred.notna(), None).to_dict(orient="list")}
 
@@ -150,6 +158,13 @@ def leave_one_life_out(
             "limit_index": int(worn[0]) if worn.size else None,
         })
     covered = (lo <= y) & (y <= hi)
+    unbounded = ~(np.isfinite(lo) & np.isfinite(hi))
+    if unbounded.any():
+        warnings.warn(f"{K - 1} training lives per left-out life give no finite "
+                      f"{weighting}-weighted {coverage:.0%} interval for "
+                      f"{unbounded.mean():.0%} of the rows: their coverage is trivial; use "
+                      "more lives or weighting='point'", UnboundedIntervalWarning,
+                      stacklevel=2)
     predictions = pd.DataFrame({
         "row": np.arange(n), "life": [labels[c] for c in codes], "vb": y, "estimate": est,
         "lower": lo, "upper": hi, "covered": covered, "above": above, "run": run})
@@ -157,4 +172,4 @@ def leave_one_life_out(
         raise DataError("the wear regression gave non-finite estimates; check the features")
     return LifeOutResult(predictions, pd.DataFrame(per_life),
                          float(np.median(np.abs(est - y))), float(covered.mean()),
-                         float(coverage), float(limit))
+                         float(coverage), float(limit), float(unbounded.mean()))
