@@ -29,7 +29,7 @@ from toolwatch.simulate._forces import edge_loads, process_damping, static_force
 from toolwatch.simulate._kernel import background_forces, integrate_cut, sensor_output
 from toolwatch.simulate._sensors import decimate, quantise, sensor_sos
 from toolwatch.simulate._structure import Structure, build_structure
-from toolwatch.simulate._wear import BREAK_IN_END_ROUNDS, wear_curve
+from toolwatch.simulate._wear import BREAK_IN_END_ROUNDS, break_in_stage, wear_curve
 
 logger = logging.getLogger(__name__)
 
@@ -162,7 +162,7 @@ def round_conditions(config: MillingConfig, tool: int, layer: int, rnd: int,
         1.0 + config.spindle_sensor_tc_per_k * config.housing_dt_ratio * rise)
     gain[:, 1] = math.exp(walk[1])
     if config.wear_constant_um is None:
-        break_in = (done + frac) < BREAK_IN_END_ROUNDS
+        break_in = break_in_stage(done + frac)
     else:
         break_in = np.zeros(snapshots, dtype=bool)
     rise_mid = float(spindle_rise(config, done + 0.5))
