@@ -77,3 +77,19 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, overrides, mess
 def test_missing_model_file(tmp_path, capsys):
     assert main(["nofrf", str(tmp_path / "nope.json")]) == 2
     assert "model file not found" in capsys.readouterr().err
+
+
+def test_convergence_check_orders_default_two_beyond_and_the_flag(tmp_path, capsys):
+    model, path = _model(tmp_path)
+    assert main(["nofrf", str(path), "--orders", "2", "--amplitude", "0.01", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["convergence_orders"] == 4 and len(doc["convergence_ratios"]) == 3
+    direct = nofrf(model, Excitation.sinc(167, 177, 2560.0, amplitude=0.01, resolution=0.25),
+                   orders=4, check_orders=4)
+    norms = [np.linalg.norm(o.y_n) for o in direct.orders]
+    np.testing.assert_allclose(doc["convergence_ratios"],
+                               [norms[1] / norms[0], norms[2] / norms[1], norms[3] / norms[2]],
+                               rtol=1e-9)
+    assert main(["nofrf", str(path), "--orders", "2", "--check-orders", "2",
+                 "--amplitude", "0.01", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["convergence_orders"] == 2

@@ -339,6 +339,8 @@ def nofrf_cmd(
                                     help="Amplitude factor A of Eq. 17 [default: 3/(2π)]."),
     resolution: float = typer.Option(0.25, "--resolution", help="Bin spacing in Hz."),
     full: bool = typer.Option(False, "--full", help="Evaluate on all of Ω_n, not n·[F1, F2]."),
+    check_orders: int | None = typer.Option(
+        None, "--check-orders", help="Highest order of the convergence check [N + 2]."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
     out: Path | None = typer.Option(None, "-o", "--output", help="Write G_n (.json or .csv)."),
     plot: Path | None = typer.Option(None, "--plot", help="Save |G_n| vs frequency (.png)."),
@@ -355,7 +357,8 @@ def nofrf_cmd(
                                  amplitude=amplitude, resolution=resolution)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        result = nofrf(model, excitation, orders, bands="full" if full else "characteristic")
+        result = nofrf(model, excitation, orders, bands="full" if full else "characteristic",
+                       check_orders=check_orders)
     if out is not None:
         write_nofrf(result, out)
     if plot is not None:
@@ -370,6 +373,6 @@ def nofrf_cmd(
                        f" |G| {o.magnitude.min():.4g}..{o.magnitude.max():.4g}"
                        f" (peak at {o.freqs[k]:g} Hz)")
         ratios = ", ".join(f"{r:.3g}" for r in result.convergence_ratios) or "-"
-        typer.echo(f"  ||y_n+1|| / ||y_n||: {ratios}")
+        typer.echo(f"  ||y_n+1|| / ||y_n|| (orders 1-{len(result.norms)}): {ratios}")
     for w in caught:
         typer.echo(f"warning: {w.message}", err=True)
