@@ -184,3 +184,32 @@ def test_dashboard_draws_the_estimate_beside_the_chart(tmp_path, servers, reques
                 "document.querySelectorAll('#alarms tbody tr').length >= 1", timeout=WAIT_MS)
         finally:
             browser.close()
+
+
+def test_an_operation_wear_estimate_goes_into_every_tool_taught_in(engine):
+    from toolwatch.features import from_config
+
+    names = list(from_config(STATS).names)
+    rng = np.random.default_rng(5)
+    K, n = 13, 40
+    w = rng.standard_normal(len(names))
+    vb = np.tile(np.linspace(100, 400, n), K)
+    X = 0.1 * vb[:, None] * w + rng.standard_normal((K * n, len(names)))
+    lives = np.repeat(np.arange(K), n)
+    est = WearEstimator(n_components=len(names), run_length=3).fit(
+        X[lives > 0], vb[lives > 0], lives[lives > 0], feature_names=names)
+    issue_token(engine.storage, "M1")
+    other = WearEstimator(n_components=2, weighting="point").fit(X[:, :4], vb, lives)
+    with pytest.raises(ValueError, match="wear estimate was trained on 4 features"):
+        engine.configure_operation("M1", "op", STATS, {"window": 5, "arl": False},
+                                   teach_in_segments=N_TRAIN, wear=other.to_dict())
+    engine.configure_operation("M1", "op", STATS, {"window": 5, "arl": False},
+                               teach_in_segments=N_TRAIN, wear=est.to_dict())
+    new = X[lives == 0]
+    results = stream(engine, new)
+    assert all(r.wear_um is None for r in results[:N_TRAIN])
+    offline = est.score(new[N_TRAIN:])
+    np.testing.assert_allclose([r.wear_um for r in results[N_TRAIN:]], offline.estimate,
+                               rtol=1e-12)
+    assert [r.wear_run for r in results[N_TRAIN:]] == offline.run_length_at.tolist()
+    assert engine.history("M1", "T1")["wear_estimate"]["run_length"] == 3

@@ -86,6 +86,8 @@ class OperationConfig(BaseModel):
     teach_in_segments: int | None = Field(None, description="Teach-in length in segments")
     teach_in_seconds: float | None = Field(None, description="Teach-in length in seconds")
     channels: list[str] | None = Field(None, description="TDMS input and output channel")
+    wear: dict[str, Any] | None = Field(
+        None, description="Wear estimate (toolwatch.wear/1) for the tools taught in")
 
 
 class FeaturePost(BaseModel):
@@ -216,7 +218,7 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
         check_name(operation, "operation")
         return engine.configure_operation(machine, operation, body.extractor, body.monitor,
                                           body.teach_in_segments, body.teach_in_seconds,
-                                          body.channels)
+                                          body.channels, body.wear)
 
     @app.post(f"{API}/machines/{{machine}}/monitors")
     def register_monitor(machine: Writer, tool: Annotated[str, Form()],

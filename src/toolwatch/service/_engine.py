@@ -57,7 +57,15 @@ from toolwatch.service._results import (
     monitor_to_text,
 )
 from toolwatch.service._storage import Storage, alarms, lives, operations, segments, wear
-from toolwatch.service._wear import NO_WEAR, score_wear, store_wear, wear_model, wear_values
+from toolwatch.service._wear import (
+    NO_WEAR,
+    WEAR_KEY,
+    check_wear_features,
+    score_wear,
+    store_wear,
+    wear_model,
+    wear_values,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -115,6 +123,7 @@ class MonitoringEngine(EngineQueries):
         teach_in_segments: int | None = None,
         teach_in_seconds: float | None = None,
         channels: tuple[str, str] | list[str] | None = None,
+        wear: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
         """Set how new tools on ``machine`` doing ``operation`` are taught in.
 
@@ -129,6 +138,11 @@ class MonitoringEngine(EngineQueries):
             two; default :data:`TEACH_IN_SEGMENTS` segments.
         channels : (str, str), optional
             TDMS channel names of the input and output signals.
+        wear : dict, optional
+            A wear estimate (``toolwatch.wear/1``, trained on other lives of the same
+            features) put into the monitor of every tool taught in, so that its segments
+            are scored with it (:mod:`toolwatch.service._wear`). Kept in the operation's
+            monitor settings under ``"wear_estimate"``.
         """
         if teach_in_segments is not None and teach_in_seconds is not None:
             raise ToolwatchError("give teach_in_segments or teach_in_seconds, not both")
@@ -138,11 +152,16 @@ class MonitoringEngine(EngineQueries):
             raise ToolwatchError(f"teach_in_segments must be at least 2, got {teach_in_segments}")
         if teach_in_seconds is not None and not teach_in_seconds > 0:
             raise ToolwatchError(f"teach_in_seconds must be positive, got {teach_in_seconds}")
-        extractor_from(json.dumps(extractor, sort_keys=True))  # fail now on a bad config
+        ext = extractor_from(json.dumps(extractor, sort_keys=True))  # fail now on a bad config
         chans = None if channels is None else [str(c) for c in channels]
         if chans is not None and len(chans) != 2:
             raise ToolwatchError(f"channels must name the input and output channel, got {chans}")
-        values = dict(extractor=extractor, monitor=monitor or {},
+        settings = dict(monitor or {})
+        if wear is not None:
+            settings[WEAR_KEY] = wear
+        if settings.get(WEAR_KEY) is not None:
+            check_wear_features(settings[WEAR_KEY], list(ext.names))
+        values = dict(extractor=extractor, monitor=settings,
                       teach_in_segments=teach_in_segments, teach_in_seconds=teach_in_seconds,
                       channels=chans)
         with self.storage.write(machine) as (conn, machine_id):
@@ -464,12 +483,15 @@ class MonitoringEngine(EngineQueries):
         """The monitor fitted on a life's teach-in features, as ``lives`` column values."""
         from toolwatch.monitor import Monitor
 
+        settings = dict(life.monitor_config)
+        wear_doc = settings.pop(WEAR_KEY, None)
         try:
-            monitor = Monitor(**life.monitor_config).fit(X)
+            monitor = Monitor(**settings).fit(X)
         except ToolwatchError as exc:
             logger.warning("teach-in of life %d not finished after %d segments: %s",
                            life.id, len(X), exc)
             return None
+        monitor.wear_estimate_ = wear_doc
         return {"phase": "monitoring", "model": monitor_to_text(monitor),
                 "model_version": life.model_version + 1, "state": monitor.state_dict(),
                 "trained_at": time.time()}

@@ -23,6 +23,9 @@ from toolwatch.service._storage import segments, wear_alarms, wear_estimates
 if TYPE_CHECKING:
     from toolwatch.monitor._wear import WearEstimator, WearPoint
 
+#: Where an operation's monitor settings keep the wear estimate of the tools taught in.
+WEAR_KEY = "wear_estimate"
+
 #: The answer's wear fields when a life has no wear estimate.
 NO_WEAR: dict[str, Any] = {"wear_um": None, "wear_lower_um": None, "wear_upper_um": None,
                            "wear_run": None, "wear_alarm": None}
@@ -47,6 +50,20 @@ def wear_model(monitor: Any) -> WearEstimator | None:
                              f"{est.n_features_in_} features but the monitor on "
                              f"{monitor.n_features_in_}; train both on the same feature table")
     return est
+
+
+def check_wear_features(doc: Any, names: list[str]) -> None:
+    """Refuse an operation's wear estimate that is not one, or not of its extractor's
+    features (by name, in order)."""
+    from toolwatch.monitor._wear import WearEstimator
+
+    est = WearEstimator.from_dict(doc)
+    if list(est.feature_names_in_) != names:
+        raise ToolwatchError(f"the wear estimate was trained on {est.n_features_in_} features "
+                             f"({', '.join(est.feature_names_in_[:3])}, ...) but the "
+                             f"operation's extractor gives {len(names)} "
+                             f"({', '.join(names[:3])}, ...); train it on a table of this "
+                             "extractor's features")
 
 
 def _bound(v: float) -> float | None:
