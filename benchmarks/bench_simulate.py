@@ -6,13 +6,15 @@
    20 and 80 slices; calls per second and the slices' error against the closed form.
 2. Round cuts: one round cut of the paper (30 snapshots of 1 s at 51.2 kHz plus run-in)
    in this process: wall and CPU seconds (CPU time is the steadier figure on a shared
-   machine), simulated samples per second, CPU time scaled to 108 round cuts.
+   machine), CPU ms per snapshot, simulated samples per second, CPU time scaled to 108
+   round cuts; the same with linear bearings in the same run.
 3. The experiment: ``simulate_experiment`` over ``toolwatch.parallel``'s process pool
    with every core: wall time, disk per round cut (int32 TDMS), extrapolated to the
    paper's 3 tools x 36 round cuts when fewer are run (``--quick``: 4 round cuts of 30
    snapshots; full: all 108, written under ``benchmarks/results/simulate/``).
 
-Run: ``python benchmarks/bench_simulate.py [--quick]`` or through ``benchmarks/run.py``.
+Run: ``python benchmarks/bench_simulate.py [--quick | --round]`` or through
+``benchmarks/run.py`` (``--round``: section 2 alone).
 """
 
 from __future__ import annotations
@@ -111,17 +113,23 @@ def force_evaluation(n_calls: int) -> dict[str, Any]:
 
 
 def one_round() -> dict[str, Any]:
+    """One round cut (30 snapshots) in this process, the default simulator and, in the
+    same run, the same with linear bearings (the cost of the bearing correction)."""
     from toolwatch.simulate import MillingConfig
     from toolwatch.simulate._experiment import _simulate_counts
 
-    cfg = MillingConfig()
-    _simulate_counts(cfg, 1, 1, 1, 1, 0)  # compile / load the numba cache
-    t0, c0 = time.perf_counter(), time.process_time()
-    cu, _, _, _ = _simulate_counts(cfg, 1, 3, 1, 30, 0)
-    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return {"seconds": dt, "cpu_seconds": cpu, "samples_per_channel": int(cu.size),
-            "msamples_per_s": cu.size / dt / 1e6,
-            "full_scale_cpu_seconds": cpu * 108}
+    out: dict[str, Any] = {}
+    for name, cfg in (("default", MillingConfig()),
+                      ("linear_bearings", MillingConfig(bearing_mode=None))):
+        _simulate_counts(cfg, 1, 1, 1, 1, 0)  # compile / load the numba cache
+        t0, c0 = time.perf_counter(), time.process_time()
+        cu, _, _, _ = _simulate_counts(cfg, 1, 3, 1, 30, 0)
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+        out[name] = {"seconds": dt, "cpu_seconds": cpu, "cpu_ms_per_snapshot": cpu / 30 * 1e3,
+                     "samples_per_channel": int(cu.size),
+                     "msamples_per_s": cu.size / dt / 1e6,
+                     "full_scale_cpu_seconds": cpu * 108}
+    return out
 
 
 def experiment(quick: bool) -> dict[str, Any]:
@@ -166,4 +174,7 @@ def main(quick: bool = False) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    print(json.dumps(main(quick="--quick" in sys.argv), indent=2))
+    if "--round" in sys.argv:  # the per-snapshot figure alone
+        print(json.dumps(one_round(), indent=2))
+    else:
+        print(json.dumps(main(quick="--quick" in sys.argv), indent=2))
