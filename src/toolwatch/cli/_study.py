@@ -168,7 +168,7 @@ def replicate(
                               "with two constant-wear null lives."),
     tools: int | None = typer.Option(None, "--tools", help="Wear lives per seed "
                                      "[default: 3, quick 2]."),
-    quick: bool = typer.Option(False, "--quick", help="6 snapshots of 0.25 s per round cut "
+    quick: bool = typer.Option(False, "--quick", help="4 snapshots of 0.25 s per round cut "
                                "instead of 30 of 1 s, lighter ARL bootstrap."),
     workers: int = typer.Option(2, "--workers", help="Local worker processes (1: serial)."),
     no_grid: bool = typer.Option(False, "--no-grid", help="Skip the sensitivity grid."),

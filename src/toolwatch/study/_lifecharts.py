@@ -31,8 +31,14 @@ GRID: dict[str, tuple[Any, ...]] = {
     "run_length": (1, 3, 7, 15),
     "scale": ("paper", "subgroup"),
     "pca": (0.90, 0.99),
-    "train": ("layer <= 2", "layer == 2"),
+    "train": ("L1-L2", "L2"),
 }
+
+#: The grid of ``--quick`` (CI): fewer windows and one PCA share, the other factors whole.
+QUICK_GRID: dict[str, tuple[Any, ...]] = {**GRID, "window": (5, 20), "pca": (0.99,)}
+
+#: Training layers of each ``train`` value of the grid.
+TRAIN_LAYERS: dict[str, tuple[int, ...]] = {"L1-L2": (1, 2), "L2": (2,)}
 
 #: Columns of the per-life grid rows.
 GRID_COLUMNS = ("life", "kind", "null_vb_um", "features", "window", "alpha", "run_length",
@@ -64,18 +70,32 @@ class ChartJob:
     grid: dict[str, tuple[Any, ...]] | None = None
 
 
-def _stream(table: pd.DataFrame, train_where: str
-            ) -> tuple[pd.DataFrame, np.ndarray, np.ndarray, pd.DataFrame, np.ndarray]:
-    """Usable rows in stream order; training and monitored features; monitored rows;
-    the round cut (0 = L1-R1) of every training row."""
-    ok = table[table["status"] == "ok"].sort_values(["layer", "round", "segment"],
-                                                    kind="stable")
-    feats = [c for c in ok.columns if c not in LIFE_META]
-    train = ok.eval(train_where).to_numpy(dtype=bool)
-    monitor = (ok["layer"] >= 3).to_numpy()
-    x = ok[feats].to_numpy(dtype=float)
-    rounds = ((ok["layer"] - 1) * ROUNDS + ok["round"] - 1).to_numpy(dtype=int)
-    return ok, x[train], x[monitor], ok[monitor].reset_index(drop=True), rounds[train]
+@dataclass
+class _Stream:
+    """One life's usable rows of one feature set, in stream order."""
+
+    x: np.ndarray
+    layer: np.ndarray
+    rounds: np.ndarray  # round cut of every row, 0 = L1-R1
+    wear: np.ndarray
+
+    @classmethod
+    def of(cls, table: pd.DataFrame) -> _Stream:
+        ok = table[table["status"] == "ok"].sort_values(["layer", "round", "segment"],
+                                                        kind="stable")
+        feats = [c for c in ok.columns if c not in LIFE_META]
+        layer = ok["layer"].to_numpy(dtype=int)
+        return cls(ok[feats].to_numpy(dtype=float), layer,
+                   (layer - 1) * ROUNDS + ok["round"].to_numpy(dtype=int) - 1,
+                   ok["wear"].to_numpy(dtype=float))
+
+    def split(self, train_layers: tuple[int, ...]
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Training features and their round cuts; monitored features (layers 3-6) and
+        their row positions."""
+        train = np.isin(self.layer, train_layers)
+        monitor = np.flatnonzero(self.layer >= 3)
+        return self.x[train], self.rounds[train], self.x[monitor], monitor
 
 
 
@@ -120,11 +140,11 @@ def _vb300_ordinal(table: pd.DataFrame) -> float:
 
 
 def _outcome(job: ChartJob, features: str, chart: str, params: dict[str, Any],
-             table: pd.DataFrame) -> tuple[dict[str, Any], list[str]]:
+             table: pd.DataFrame, stream: _Stream) -> tuple[dict[str, Any], list[str]]:
     from toolwatch.monitor import Monitor
 
     life = job.life
-    _, x_train, x_mon, mon_rows, train_rounds = _stream(table, "layer <= 2")
+    x_train, train_rounds, x_mon, mon_pos = stream.split(TRAIN_LAYERS["L1-L2"])
     rec: dict[str, Any] = {
         "life": life.name, "seed": life.seed, "tool": life.tool, "kind": life.kind,
         "null_vb_um": (math.nan if life.constant_wear_um is None
@@ -148,17 +168,16 @@ def _outcome(job: ChartJob, features: str, chart: str, params: dict[str, Any],
     rec["n_alarms"], _ = count_alarms(scored.above, int(params.get("run_length", 7)))
     if scored.alarm_index is not None:
         i = int(scored.alarm_index)
-        row = mon_rows.iloc[i]
-        rec.update(alarm=float(i), alarm_vb_um=float(row["wear"]),
-                   alarm_layer=float(row["layer"]),
-                   alarm_ordinal=float((int(row["layer"]) - 1) * ROUNDS + int(row["round"]) - 1))
+        at = mon_pos[i]
+        rec.update(alarm=float(i), alarm_vb_um=float(stream.wear[at]),
+                   alarm_layer=float(stream.layer[at]), alarm_ordinal=float(stream.rounds[at]))
     if params.get("arl", True):
         rec.update(reported_arl0(monitor))
     return rec, notes
 
 
 def _grid_rows(job: ChartJob, features: str, use_pca: bool,
-               table: pd.DataFrame) -> list[dict[str, Any]]:
+               stream: _Stream) -> list[dict[str, Any]]:
     from toolwatch.monitor import Monitor, kde_limit
 
     assert job.grid is not None
@@ -171,7 +190,7 @@ def _grid_rows(job: ChartJob, features: str, use_pca: bool,
     shares: Sequence[Any] = grid["pca"] if use_pca else (None,)
     for share, window, scale, train_where in itertools.product(
             shares, grid["window"], grid["scale"], grid["train"]):
-        _, x_train, x_mon, mon_rows, train_rounds = _stream(table, train_where)
+        x_train, train_rounds, x_mon, mon_pos = stream.split(TRAIN_LAYERS[train_where])
         cfg = {**base, "window": window, "scale": scale, "pca": share, "train": train_where}
         params = {"chart": "t2", "pca": use_pca, "window": window, "scale": scale,
                   "limit": "kde", "alpha": 0.001, "arl": False}
@@ -198,8 +217,8 @@ def _grid_rows(job: ChartJob, features: str, use_pca: bool,
             rec = {**cfg, "alpha": alpha, "run_length": k, "alarm": first is not None,
                    "alarm_vb_um": math.nan, "alarm_layer": math.nan, "error": ""}
             if first is not None:
-                rec["alarm_vb_um"] = float(mon_rows["wear"].iloc[first])
-                rec["alarm_layer"] = float(mon_rows["layer"].iloc[first])
+                rec["alarm_vb_um"] = float(stream.wear[mon_pos[first]])
+                rec["alarm_layer"] = float(stream.layer[mon_pos[first]])
             rows.append(rec)
     return rows
 
@@ -221,15 +240,16 @@ def run_life_charts(job: ChartJob) -> dict[str, Any]:
     with threadpool_limits(limits=1):
         for features, use_pca in job.sets.items():
             table = read_life(folder, features)
+            stream = _Stream.of(table)
             for chart, spec in job.charts.items():
                 params = {**spec, "pca": use_pca}
                 if use_pca:
                     params.setdefault("n_components", 0.99)
-                rec, found = _outcome(job, features, chart, params, table)
+                rec, found = _outcome(job, features, chart, params, table, stream)
                 outcomes.append(rec)
                 notes += [f"{job.life.name}, {features} {chart}: {n}" for n in found]
             if job.grid is not None:
-                grid += _grid_rows(job, features, use_pca, table)
+                grid += _grid_rows(job, features, use_pca, stream)
             names = [c for c in table.columns if c.startswith("G") and "@" in c]
             if names:
                 ok = table[table["status"] == "ok"]

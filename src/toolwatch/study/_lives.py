@@ -30,6 +30,7 @@ logger = logging.getLogger(__name__)
 
 LAYERS = 6
 ROUNDS = 6
+TRAIN_LAYERS = 2  # the paper's training layers L1-L2
 LIFE_FORMAT = "toolwatch.replicate.life/1"
 
 #: Metadata columns of a life's feature tables, before the feature columns. ``wear`` is
@@ -140,8 +141,24 @@ def run_life(job: LifeJob) -> dict[str, Any]:
     values: dict[str, list[np.ndarray]] = {k: [] for k in job.extractors}
     widths = {k: len(e.names) for k, e in job.extractors.items()}
     per_set: dict[str, list[tuple[str, str]]] = {k: [] for k in job.extractors}
+    # extractors whose structure is chosen per life wait for the end of training
+    pending = {k: e for k, e in job.extractors.items() if _per_life(e)}
+    active = {k: e for k, e in job.extractors.items() if k not in pending}
+    training: list[tuple[np.ndarray, np.ndarray, float]] = []
+    structures: dict[str, Any] = {}
     with threadpool_limits(limits=1):
         for layer in range(1, LAYERS + 1):
+            if layer == TRAIN_LAYERS + 1 and pending:
+                t1 = time.perf_counter()
+                for name, extractor in pending.items():
+                    fitted, structures[name] = _fit_life_structure(extractor, training, life)
+                    for us, ys, fs in training:
+                        x, status, warned = _extract(fitted, us, ys, fs, widths[name])
+                        values[name].append(x)
+                        per_set[name].append((status, warned))
+                    active[name] = fitted
+                training.clear()
+                t_ext += time.perf_counter() - t1
             for rnd in range(1, ROUNDS + 1):
                 t0 = time.perf_counter()
                 u, y, fs, meta = simulate_round(config, life.tool, layer, rnd,
@@ -153,7 +170,9 @@ def run_life(job: LifeJob) -> dict[str, Any]:
                 vb = [float(v) for v in meta.get("snapshot_vb_um", [meta["vb_um"]] * len(starts))]
                 for k, start in enumerate(starts):
                     us, ys = u[start:start + n], y[start:start + n]
-                    for name, extractor in job.extractors.items():
+                    if pending and layer <= TRAIN_LAYERS:
+                        training.append((us, ys, fs))
+                    for name, extractor in active.items():
                         x, status, warned = _extract(extractor, us, ys, fs, widths[name])
                         values[name].append(x)
                         per_set[name].append((status, warned))
@@ -175,9 +194,46 @@ def run_life(job: LifeJob) -> dict[str, Any]:
         _write_parquet(pd.concat([frame, feats], axis=1), folder / f"{name}.parquet")
         rejected[name] = int((frame["status"] != "ok").sum())
     doc = {"format": LIFE_FORMAT, "fingerprint": job.key, "life": life.name,
-           "simulate_s": t_sim, "extract_s": t_ext, "rejected": rejected}
+           "simulate_s": t_sim, "extract_s": t_ext, "rejected": rejected,
+           "structures": structures}
     _write_text(folder / "done.json", json.dumps(doc, indent=2))
     return doc
+
+
+def _per_life(extractor: Any) -> bool:
+    """Whether the extractor's model structure is to be chosen from the life's training."""
+    return (getattr(extractor, "structure", None) == "life"
+            and getattr(extractor, "model_structure", None) is None)
+
+
+def _fit_life_structure(extractor: Any, training: list[tuple[np.ndarray, np.ndarray, float]],
+                        life: Life) -> tuple[Any, Any]:
+    """The extractor with the terms chosen from the life's training snapshots.
+
+    :func:`toolwatch.features.select_structure` (FROLS on the pooled training
+    regressions); returns the fitted extractor and the structure as a dict (or the
+    reason the selection failed, in which case every snapshot of that set is rejected
+    with it).
+    """
+    from toolwatch.features import select_structure
+
+    try:
+        structure = select_structure(extractor, training,
+                                     info={"life": life.name, "train": "layers 1-2"})
+    except ToolwatchError as exc:
+        return _Rejecting(extractor, " ".join(str(exc).split())), {"error": str(exc)}
+    return extractor.with_structure(structure), structure.to_dict()
+
+
+class _Rejecting:
+    """Stands in for an extractor whose per-life structure could not be chosen."""
+
+    def __init__(self, extractor: Any, reason: str) -> None:
+        self.names = list(extractor.names)
+        self.reason = reason
+
+    def extract(self, u: np.ndarray, y: np.ndarray, fs: float) -> np.ndarray:
+        raise ToolwatchError(f"no model structure for this life: {self.reason}")
 
 
 def read_life(folder: Path, name: str) -> pd.DataFrame:

@@ -20,7 +20,7 @@ import pandas as pd
 
 from toolwatch._errors import ToolwatchError
 from toolwatch.parallel import SerialExecutor
-from toolwatch.study._lifecharts import GRID, ChartJob, run_life_charts
+from toolwatch.study._lifecharts import GRID, QUICK_GRID, ChartJob, run_life_charts
 from toolwatch.study._lives import Life, LifeJob, fingerprint, life_config, life_done, run_life
 from toolwatch.study._measures import null_summary, wear_summary
 
@@ -32,10 +32,10 @@ FORMAT = "toolwatch.replication/1"
 #: and half the 300 µm end-of-life criterion; fixed before any replication (docs/study.md).
 NULL_WEAR_UM = (100.0, 150.0)
 
-#: Full scale: the paper's 30 snapshots of 1 s per round cut; quick: 6 of 0.25 s, 2 tools.
+#: Full scale: the paper's 30 snapshots of 1 s per round cut; quick: 4 of 0.25 s, 2 tools.
 REPLICATE_SCALES: dict[str, dict[str, Any]] = {
     "full": {"tools": 3, "snapshots": 30, "snapshot_s": 1.0},
-    "quick": {"tools": 2, "snapshots": 6, "snapshot_s": 0.25},
+    "quick": {"tools": 2, "snapshots": 4, "snapshot_s": 0.25},
 }
 
 #: The charts of every feature set (PCA 99 % for the NOFRF sets, none for the others).
@@ -76,11 +76,18 @@ def recommended_chart() -> dict[str, Any] | None:
 
 
 def replication_extractors(config: Any) -> dict[str, Any]:
-    """Feature set name -> extractor: NOFRFs, the 8 statistics and the two baselines."""
+    """Feature set name -> extractor: NOFRFs, the 8 statistics and the two baselines.
+
+    ``nofrf``: the paper's per-snapshot structure; ``nofrf_life``: the terms chosen once
+    per life from its training snapshots (:func:`toolwatch.features.select_structure`),
+    the coefficients fitted per snapshot; both with the extractor's default excitation
+    amplitude and |G_n| (not log) features.
+    """
     from toolwatch.features import NofrfExtractor, SignalStatsExtractor
     from toolwatch.study._baselines import ChannelRmsExtractor, HarmonicAmplitudeExtractor
 
-    return {"nofrf": NofrfExtractor(), "stats": SignalStatsExtractor(channel="output"),
+    return {"nofrf": NofrfExtractor(), "nofrf_life": NofrfExtractor(structure="life"),
+            "stats": SignalStatsExtractor(channel="output"),
             "harmonics": HarmonicAmplitudeExtractor(config.tooth_passing_hz),
             "rms": ChannelRmsExtractor()}
 
@@ -119,7 +126,8 @@ def replicate(
     tools : int, optional
         Wear lives per seed (tools 1 … N; default 3, quick 2).
     quick : bool
-        6 snapshots of 0.25 s per round cut instead of 30 of 1 s.
+        4 snapshots of 0.25 s per round cut instead of 30 of 1 s, a lighter ARL
+        bootstrap (:data:`QUICK_ARL`) and a smaller grid (``QUICK_GRID``).
     out_dir : str or Path
         Results folder: ``lives/<life>/`` (feature tables; an interrupted run resumes
         from them: lives already done are not recomputed), ``outcomes.parquet``,
@@ -187,7 +195,7 @@ def replicate(
         charts["recommended"] = rec
     if quick:
         charts = {name: {**spec, **QUICK_ARL} for name, spec in charts.items()}
-    grid_spec = dict(GRID) if grid else None
+    grid_spec = dict(QUICK_GRID if quick else GRID) if grid else None
     if grid_spec is not None and rec is not None and rec.get("scale") not in grid_spec["scale"]:
         grid_spec["scale"] = (*grid_spec["scale"], rec["scale"])
     sets = {name: name.startswith("nofrf") for name in extractors}
@@ -241,22 +249,32 @@ def grid_summary(grid_table: pd.DataFrame) -> list[dict[str, Any]]:
     if grid_table.empty:
         return []
     keys = ["features", "window", "alpha", "run_length", "scale", "pca", "train"]
-    table = grid_table.assign(pca=grid_table["pca"].fillna(-1.0))
+    table = grid_table.assign(pca=grid_table["pca"].astype(float).fillna(-1.0))
+    codes = table.groupby(keys, sort=False).ngroup().to_numpy()
+    first = np.unique(codes, return_index=True)[1]
+    is_wear = (table["kind"] == "wear").to_numpy()
+    alarm = table["alarm"].to_numpy(dtype=bool)
+    vb_all = table["alarm_vb_um"].to_numpy(dtype=float)
+    layer = table["alarm_layer"].to_numpy(dtype=float)
+    refused = (table["error"] != "").to_numpy()
+    order = np.argsort(codes, kind="stable")
+    bounds = np.searchsorted(codes[order], np.arange(len(first) + 1))
     out = []
-    for values, sel in table.groupby(keys, sort=False):
-        wear = sel[sel["kind"] == "wear"]
-        null = sel[sel["kind"] == "null"]
-        vb = wear.loc[wear["alarm"], "alarm_vb_um"].to_numpy(dtype=float)
-        row = dict(zip(keys, values, strict=True))
+    for g, start in enumerate(first):
+        rows = order[bounds[g]:bounds[g + 1]]
+        wear, null = rows[is_wear[rows]], rows[~is_wear[rows]]
+        vb = vb_all[wear[alarm[wear]]]
+        row = {k: table[k].iloc[start] for k in keys}
+        row = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in row.items()}
         row["pca"] = None if row["pca"] == -1.0 else float(row["pca"])
         n = max(len(wear), 1)
         row.update({
             "median_vb_at_alarm_um": float(np.median(vb)) if vb.size else None,
-            "share_alarmed_layer3": float((wear["alarm_layer"] == 3).sum() / n),
-            "share_in_window": float(((vb >= 250) & (vb <= 320)).sum() / n),
-            "share_never": float((~wear["alarm"]).sum() / n),
-            "share_null_false_alarm": (float(null["alarm"].mean()) if len(null) else None),
-            "refused": int((sel["error"] != "").sum()),
+            "share_alarmed_layer3": float(np.sum(layer[wear] == 3) / n),
+            "share_in_window": float(np.sum((vb >= 250) & (vb <= 320)) / n),
+            "share_never": float(np.sum(~alarm[wear]) / n),
+            "share_null_false_alarm": float(alarm[null].mean()) if null.size else None,
+            "refused": int(refused[rows].sum()),
         })
         out.append(row)
     return out
@@ -307,7 +325,7 @@ def build_document(outcomes: pd.DataFrame, grid_table: pd.DataFrame, scatter: pd
             "train": "layers 1-2", "monitor": "layers 3-6",
             "feature_sets": {k: e.to_config() for k, e in info["extractors"].items()},
             "charts": charts, "recommended_chart_available": "recommended" in charts,
-            "grid": {k: list(v) for k, v in GRID.items()},
+            "grid": {k: list(v) for k, v in (QUICK_GRID if info["quick"] else GRID).items()},
             "simulator_config_hash": info["config"].config_hash(),
         },
         "lives": [{"life": life.name, "seed": life.seed, "tool": life.tool,

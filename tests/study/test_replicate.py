@@ -1,0 +1,129 @@
+"""``toolwatch replicate --seeds 2 --quick`` end to end, resume, and bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from toolwatch.cli import main
+from toolwatch.study import NULL_WEAR_UM, plan_lives, replicate
+
+#: Every measure docs/study.md pre-registered, as keys of the JSON entries.
+WEAR_KEYS = {"features", "chart", "lives", "lives_alarmed", "vb_at_alarm_um",
+             "rounds_after_vb300", "share_in_window", "share_before_250", "share_after_320",
+             "share_never"}
+NULL_KEYS = {"features", "chart", "null_vb_um", "share_false_alarm", "false_alarms_per_life",
+             "run_length_first", "arl0_observed", "arl0_observed_is_lower_bound",
+             "arl0_plugin", "arl0_conditional", "plugin_verdict", "conditional_verdict"}
+GRID_KEYS = {"features", "window", "alpha", "run_length", "scale", "pca", "train",
+             "median_vb_at_alarm_um", "share_alarmed_layer3", "share_in_window",
+             "share_never", "share_null_false_alarm"}
+SETS = {"nofrf", "nofrf_life", "stats", "harmonics", "rms"}
+
+
+@pytest.fixture(scope="module")
+def replicated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, str]:
+    out = tmp_path_factory.mktemp("replication")
+    code = main(["replicate", "--seeds", "2", "--quick", "--workers", "2", "-o", str(out),
+                 "--json"])
+    assert code == 0
+    return out, json.loads((out / "replication.json").read_text()), ""
+
+
+@pytest.mark.slow
+def test_quick_replication_holds_every_measure(replicated):
+    out, doc, _ = replicated
+    assert doc["config"]["seeds"] == 2 and doc["config"]["tools"] == 2
+    lives = doc["lives"]
+    assert [life["kind"] for life in lives].count("wear") == 4
+    assert sorted({life["constant_wear_um"] for life in lives if life["kind"] == "null"}) == \
+        list(NULL_WEAR_UM)
+    charts = {"paper", "mewma"} | ({"recommended"} if doc["config"][
+        "recommended_chart_available"] else set())
+    assert {(e["features"], e["chart"]) for e in doc["wear"]} == {
+        (s, c) for s in SETS for c in charts}
+    for e in doc["wear"]:
+        assert WEAR_KEYS <= set(e)
+        assert set(e["vb_at_alarm_um"]) == {"n", "median", "q10", "q90"}
+        shares = (e["share_in_window"] + e["share_before_250"] + e["share_after_320"]
+                  + e["share_never"])
+        assert shares == pytest.approx(1.0)
+    assert len(doc["null"]) == len(SETS) * len(charts) * len(NULL_WEAR_UM)
+    for e in doc["null"]:
+        assert NULL_KEYS <= set(e)
+        assert len(e["run_length_first"]) == 2  # one null life per seed and VB
+        assert e["arl0_plugin"] is not None and math.isfinite(e["arl0_plugin"])
+    assert doc["grid"] and GRID_KEYS <= set(doc["grid"][0])
+    assert {e["features"] for e in doc["grid"]} == SETS
+    scales = {e["scale"] for e in doc["grid"]}
+    assert {"paper", "subgroup"} <= scales
+    assert {e["features"] for e in doc["scatter"]} == {"nofrf", "nofrf_life"}
+    assert {e["lives"] for e in doc["scatter"]} == {"wear", "null"}
+    assert "available" in doc["wear_estimate"]
+    assert {"recommended_false_alarm_share_le_5pct", "reported_arl0_within_2x",
+            "fixed_structure_scatter_ratio", "wear_estimate"} <= set(doc["done_when"])
+    assert (out / "replication.png").stat().st_size > 10_000
+    outcomes = pd.read_parquet(out / "outcomes.parquet")
+    assert len(outcomes) == len(lives) * len(SETS) * len(charts)
+
+
+@pytest.mark.slow
+def test_outcomes_agree_with_the_life_tables(replicated):
+    """VB at the alarm is the wear of the monitored snapshot at the alarm index."""
+    out, _, _ = replicated
+    outcomes = pd.read_parquet(out / "outcomes.parquet")
+    for row in outcomes[outcomes["alarm"].notna()].head(10).itertuples():
+        table = pd.read_parquet(out / "lives" / row.life / f"{row.features}.parquet")
+        ok = table[table["status"] == "ok"].sort_values(["layer", "round", "segment"])
+        monitored = ok[ok["layer"] >= 3].reset_index(drop=True)
+        assert len(monitored) == row.n_monitor
+        assert monitored["wear"].iloc[int(row.alarm)] == row.alarm_vb_um
+
+
+@pytest.mark.slow
+def test_interrupted_replication_resumes(replicated, tmp_path):
+    out, _, _ = replicated
+    # a copy of the results with one life unfinished (as if killed while it ran)
+    copy = tmp_path / "again"
+    shutil.copytree(out, copy)
+    lost = plan_lives(2, 2)[-1].name
+    (copy / "lives" / lost / "done.json").unlink()
+    before = {p.parent.name: p.stat().st_mtime_ns
+              for p in (copy / "lives").glob("*/nofrf.parquet")}
+    kept = pd.read_parquet(out / "lives" / lost / "stats.parquet")
+    doc = replicate(seeds=2, quick=True, out_dir=copy, grid=False)
+    reused = {life["life"]: life["reused"] for life in doc["lives"]}
+    assert not reused[lost] and sum(reused.values()) == len(reused) - 1
+    for path in (copy / "lives").glob("*/nofrf.parquet"):
+        if path.parent.name != lost:
+            assert path.stat().st_mtime_ns == before[path.parent.name]  # not recomputed
+    redone = pd.read_parquet(copy / "lives" / lost / "stats.parquet")
+    pd.testing.assert_frame_equal(redone, kept)  # same seed, same numbers
+
+
+@pytest.mark.parametrize("args, message", [
+    (["replicate", "--seeds", "0", "-o", "{tmp}/r"], "seeds must be a positive integer"),
+    (["replicate", "--seeds", "2", "--tools", "0", "-o", "{tmp}/r"],
+     "tools must be a positive integer"),
+    (["replicate", "--seeds", "1", "-o", "{tmp}/file"], "is a file"),
+    (["demo", "--quick", "--constant-wear", "-5", "-o", "{tmp}/d", "--cache", "{tmp}/c"],
+     "constant wear must be a finite VB"),
+    (["demo", "--quick", "--constant-wear", "nan", "-o", "{tmp}/d", "--cache", "{tmp}/c"],
+     "constant wear must be a finite VB"),
+    (["demo", "--quick", "--freeze-wear-after", "7", "-o", "{tmp}/d", "--cache", "{tmp}/c"],
+     "freeze layer must be a layer of the experiment"),
+    (["demo", "--quick", "--freeze-wear-after", "0", "-o", "{tmp}/d", "--cache", "{tmp}/c"],
+     "freeze layer must be a layer of the experiment"),
+])
+def test_bad_input_one_line_exit_2(tmp_path, capsys, args, message):
+    (tmp_path / "file").write_text("not a folder")
+    code = main([a.replace("{tmp}", str(tmp_path)) for a in args])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and message in err
+    assert not (tmp_path / "r").exists() and not (tmp_path / "c").exists()
