@@ -9,15 +9,13 @@ import pytest
 from scipy import stats
 
 from toolwatch._errors import DataError, FileFormatError, NotFittedError
-from toolwatch.monitor._wear import (
-    UnboundedIntervalWarning,
-    WearEstimator,
-    conformal_upper,
-)
+from toolwatch.monitor._wear import UnboundedIntervalWarning, WearEstimator
+from toolwatch.monitor._wear_core import conformal_upper
 from toolwatch.monitor._wear_cv import leave_one_life_out
 
 # most fixtures here have fewer lives than a finite life-weighted 90 % interval needs
-pytestmark = pytest.mark.filterwarnings("ignore::toolwatch.monitor._wear.UnboundedIntervalWarning")
+pytestmark = pytest.mark.filterwarnings(
+    "ignore::toolwatch.monitor._wear_core.UnboundedIntervalWarning")
 
 
 def _lives(rng, K=5, m=40, p=6, life_sd=0.0, noise=5.0, gain=0.01):

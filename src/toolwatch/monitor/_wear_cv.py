@@ -11,10 +11,10 @@ import pandas as pd
 
 from toolwatch._errors import DataError
 from toolwatch.monitor._rules import run_counts
-from toolwatch.monitor._wear import (
+from toolwatch.monitor._wear import WearEstimator
+from toolwatch.monitor._wear_core import (
     LifeSums,
     UnboundedIntervalWarning,
-    WearEstimator,
     _transform,
     check_features,
     check_lives,
