@@ -178,7 +178,8 @@ class WearEstimator(BaseEstimator):
     gives each row ``1/(n+1)`` (Barber et al.'s ``⌈(1-α)(n+1)⌉``-th value);
     ``"life"`` gives each life ``1/(K+1)``, shared by its rows, as the pooled-CDF method
     for hierarchical data of Dunn et al. [2]_, with the remaining ``1/(K+1)`` at ``±∞``.
-    Barber et al. prove coverage ``>= 1 - 2α`` for CV+ (about ``1 - α`` in practice);
+    For exchangeable rows Barber et al. prove CV+ covers at least ``1 - 2α`` less a term
+    of the order of one over the fold size (about ``1 - α`` in practice);
     ``tests/monitor/test_wear.py`` measures it on synthetic lives.
 
     References
