@@ -123,3 +123,28 @@ def test_break_in_marks_and_round_metadata():
     assert len(meta["spindle_sensor_gain"]) == len(meta["base_sensor_gain"]) == 2
     assert meta["bearing_preload_n"] > CFG.bearing_preload_n  # warmer than cold
     assert meta["simulator_version"] >= 3
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"bearing_preload_n": 0.0}, "bearing_preload_n must be a positive number"),
+    ({"spindle_warm_tau_s": float("nan")}, "spindle_warm_tau_s must be a positive number"),
+    ({"sensor_drift_per_round": -0.01}, "sensor_drift_per_round must be a non-negative"),
+    ({"bearing_balls": 0}, "bearing_balls must be a positive integer"),
+    ({"bearing_contact_deg": 90.0}, r"bearing_contact_deg must be in \(0, 90\)"),
+    ({"bearing_lever": 0.5}, "bearing_lever .* must be at least 1"),
+    ({"bearing_mode": 3}, r"bearing_mode must be None or a tool-mode index 0..2"),
+    ({"bearing_mode": True}, "bearing_mode must be None or a tool-mode index"),
+    ({"tool_modes_y": CFG.tool_modes[:2]}, "one y mode per x mode"),
+])
+def test_bad_structure_parameters(changes, match):
+    from toolwatch._errors import ToolwatchError
+
+    with pytest.raises(ToolwatchError, match=match):
+        MillingConfig(**changes)
+
+
+def test_bearings_softer_than_their_mode_are_refused():
+    from toolwatch._errors import ToolwatchError
+
+    with pytest.raises(ToolwatchError, match="the bearings alone .* are softer"):
+        build_structure(MillingConfig(bearing_preload_n=1.0, bearing_lever=3.0))

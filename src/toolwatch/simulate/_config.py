@@ -293,9 +293,33 @@ class MillingConfig:
                 self.work_modes_y) != len(self.work_modes):
             raise ToolwatchError("tool_modes_y and work_modes_y must have as many modes as "
                                  "tool_modes and work_modes (one y mode per x mode)")
-        if self.bearing_mode is not None and not (
-                isinstance(self.bearing_mode, int) and 0 <= self.bearing_mode < len(
-                    self.tool_modes)):
+        for name in ("bearing_hertz_n_m15", "bearing_preload_n", "bearing_pitch_mm",
+                     "round_cut_s", "spindle_warm_tau_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ToolwatchError(f"MillingConfig.{name} must be a positive number, "
+                                     f"got {value!r}")
+        for name in ("spindle_stop_s", "spindle_warm_k", "bearing_ring_dt_ratio",
+                     "bearing_expansion_per_k", "sensor_drift_per_round",
+                     "spindle_sensor_tc_per_k", "housing_dt_ratio"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ToolwatchError(f"MillingConfig.{name} must be a non-negative number, "
+                                     f"got {value!r}")
+        for name in ("bearing_count", "bearing_balls"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ToolwatchError(f"MillingConfig.{name} must be a positive integer, "
+                                     f"got {value!r}")
+        if not 0.0 < self.bearing_contact_deg < 90.0:
+            raise ToolwatchError(f"bearing_contact_deg must be in (0, 90), got "
+                                 f"{self.bearing_contact_deg!r}")
+        if not self.bearing_lever >= 1.0:
+            raise ToolwatchError(f"bearing_lever (1 + overhang / bearing span) must be at "
+                                 f"least 1, got {self.bearing_lever!r}")
+        if self.bearing_mode is not None and (
+                isinstance(self.bearing_mode, bool) or not isinstance(self.bearing_mode, int)
+                or not 0 <= self.bearing_mode < len(self.tool_modes)):
             raise ToolwatchError(f"bearing_mode must be None or a tool-mode index "
                                  f"0..{len(self.tool_modes) - 1}, got {self.bearing_mode!r}")
         if self.snapshot_every_s < self.snapshot_s:
