@@ -10,6 +10,7 @@ from __future__ import annotations
 import inspect
 import itertools
 import math
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -231,11 +232,13 @@ def run_life_charts(job: ChartJob) -> dict[str, Any]:
     dict
         ``outcomes`` (one record per set × chart, see :mod:`toolwatch.study._measures`),
         ``grid`` (records of :data:`GRID_COLUMNS`), ``scatter`` (records of
-        :func:`round_scatter` with ``features``) and ``notes`` (the monitors' warnings).
+        :func:`round_scatter` with ``features``), ``notes`` (the monitors' warnings) and
+        ``cpu_s`` (CPU seconds of the work item).
     """
     from threadpoolctl import threadpool_limits
 
     folder = Path(job.folder)
+    cpu0 = time.process_time()
     outcomes, grid, scatter, notes = [], [], [], []
     with threadpool_limits(limits=1):
         for features, use_pca in job.sets.items():
@@ -257,4 +260,5 @@ def run_life_charts(job: ChartJob) -> dict[str, Any]:
                 scat["features"] = features
                 scat["kind"] = job.life.kind
                 scatter += scat.to_dict(orient="records")
-    return {"outcomes": outcomes, "grid": grid, "scatter": scatter, "notes": notes}
+    return {"outcomes": outcomes, "grid": grid, "scatter": scatter, "notes": notes,
+            "cpu_s": time.process_time() - cpu0}

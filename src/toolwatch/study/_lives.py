@@ -128,14 +128,16 @@ def run_life(job: LifeJob) -> dict[str, Any]:
     """Simulate one life round by round and write its feature tables (one per set).
 
     Runs in a worker with one BLAS thread (the cores are shared by the workers). Returns
-    the life's name, the seconds spent simulating and extracting, and the snapshots each
-    feature set rejected.
+    the life's name, the wall seconds spent simulating and extracting, the CPU seconds
+    of the whole life (``cpu_s``), the snapshots each feature set rejected and the
+    per-life model structures chosen.
     """
     from threadpoolctl import threadpool_limits
 
     from toolwatch.simulate import simulate_round
 
     life, config = job.life, job.config
+    cpu0 = time.process_time()
     t_sim = t_ext = 0.0
     meta_rows: list[dict[str, Any]] = []
     values: dict[str, list[np.ndarray]] = {k: [] for k in job.extractors}
@@ -194,7 +196,8 @@ def run_life(job: LifeJob) -> dict[str, Any]:
         _write_parquet(pd.concat([frame, feats], axis=1), folder / f"{name}.parquet")
         rejected[name] = int((frame["status"] != "ok").sum())
     doc = {"format": LIFE_FORMAT, "fingerprint": job.key, "life": life.name,
-           "simulate_s": t_sim, "extract_s": t_ext, "rejected": rejected,
+           "simulate_s": t_sim, "extract_s": t_ext,
+           "cpu_s": time.process_time() - cpu0, "rejected": rejected,
            "structures": structures}
     _write_text(folder / "done.json", json.dumps(doc, indent=2))
     return doc

@@ -202,7 +202,9 @@ def replicate(
     chart_jobs = [ChartJob(life, str(out / "lives" / life.name), sets, charts, grid_spec)
                   for life in lives]
     outcomes, grid_rows, scatter, notes = [], [], [], []
+    chart_cpu: dict[str, float] = {}
     for i, res in enumerate(ex.map(run_life_charts, chart_jobs), start=1):
+        chart_cpu[chart_jobs[i - 1].life.name] = float(res["cpu_s"])
         outcomes += res["outcomes"]
         grid_rows += res["grid"]
         scatter += res["scatter"]
@@ -219,7 +221,7 @@ def replicate(
     doc = build_document(outcome_table, grid_table, pd.DataFrame(scatter), charts=charts,
                          extractors=extractors, scale=scale, seeds=seeds, quick=quick,
                          config=base, lives=lives, life_info=life_info, reused=reused,
-                         notes=notes, timings=timings, out_dir=out)
+                         notes=notes, timings=timings, out_dir=out, chart_cpu=chart_cpu)
     t0 = time.perf_counter()
     from toolwatch.study._figure import plot_replication
 
@@ -333,6 +335,8 @@ def build_document(outcomes: pd.DataFrame, grid_table: pd.DataFrame, scatter: pd
                    "reused": life.name in info["reused"],
                    "simulate_s": life_info.get(life.name, {}).get("simulate_s"),
                    "extract_s": life_info.get(life.name, {}).get("extract_s"),
+                   "cpu_s": life_info.get(life.name, {}).get("cpu_s"),
+                   "charts_cpu_s": info["chart_cpu"].get(life.name),
                    "rejected_snapshots": life_info.get(life.name, {}).get("rejected")}
                   for life in lives],
         "wear": wear_summary(outcomes),
