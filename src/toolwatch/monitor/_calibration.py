@@ -21,6 +21,7 @@ from toolwatch.monitor._limits import (
     kde_limit,
 )
 from toolwatch.monitor._results import is_number
+from toolwatch.monitor._trend import training_check
 
 if TYPE_CHECKING:
     from toolwatch.monitor._monitor import Monitor
@@ -180,3 +181,27 @@ def arl_report(mon: Monitor, u: np.ndarray) -> dict[str, Any]:
         out["arl1_simulation"].arl, out["arl1_bootstrap"].arl,
     )
     return report
+
+
+def run_training_check(mon: Monitor, u: np.ndarray, names: list[str], grouping: str,
+                       ids: np.ndarray) -> dict[str, Any]:
+    """The training check of a fitted monitor (:func:`training_check` on its chart input)."""
+    if not mon.training_check:
+        return {"test": None, "in_control": None, "warning": None, "drifting": []}
+    loadings = None if mon.pca_ is None else mon.pca_.loadings
+    if mon.chart == "spe":  # its input is x'; test the component scores x' P'
+        assert loadings is not None
+        u = u @ loadings
+    report = training_check(u, mon.train_statistic_, ids, names,
+                            float(mon.trend_alpha), loadings, mon.feature_names_in_,
+                            grouping, startup(mon))
+    if report.get("note"):
+        logger.info(report["note"])
+    return report
+
+
+def startup(mon: Monitor) -> int:
+    """Training points before the statistic settles (growing window, EWMA start)."""
+    if mon.chart == "t2":
+        return int(mon.window) - 1
+    return math.ceil(3.0 / float(mon.lam)) if mon.chart == "mewma" else 0

@@ -117,7 +117,8 @@ def _round_flags(engine: Engine, ucl: float, data: np.ndarray, rounds: list[np.n
             rest, _ = engine.fast(x[None, back:], {"history": x[None, :back]})
             stat = np.concatenate([head, np.broadcast_to(rest, (m, rest.shape[1]))], axis=1)
         else:
-            stat = np.broadcast_to(engine.fast(x[None], {})[0], (m, rj.size))
+            state = {"history": x[None, :0]} if isinstance(engine, T2Engine) else {}
+            stat = np.broadcast_to(engine.fast(x[None], state)[0], (m, rj.size))
         out.append(stat > ucl)
     return out
 

@@ -22,6 +22,7 @@ from toolwatch.monitor._calibration import (
     arl_report,
     block_length,
     control_limit,
+    run_training_check,
     tail_report,
 )
 from toolwatch.monitor._charts import in_control_reference, whitening
@@ -47,7 +48,7 @@ from toolwatch.monitor._results import (
 )
 from toolwatch.monitor._rounds import rounds_reference
 from toolwatch.monitor._rules import check_rule, run_counts
-from toolwatch.monitor._trend import block_ids, round_ids, training_check
+from toolwatch.monitor._trend import block_ids, round_ids
 
 logger = logging.getLogger(__name__)
 
@@ -315,7 +316,7 @@ class Monitor(BaseEstimator):
             "last_time": None if t is None else float(t[-1]),
         }
         self.state_ = json.loads(json.dumps(self.train_state_))
-        self.training_check_ = self._training_check(u, names, grouping)
+        self.training_check_ = run_training_check(self, u, names, grouping, self._round_ids)
         self.arl_report_ = arl_report(self, u) if self.arl else tail_report(self)
         if self.arl and self.arl_boot:
             self.arl_report_["arl0_conditional"] = conditional_arl0(
@@ -328,20 +329,6 @@ class Monitor(BaseEstimator):
         if self.arl_report_.get("warning"):
             warnings.warn(self.arl_report_["warning"], CalibrationWarning, stacklevel=2)
         return self
-
-    def _training_check(self, u: np.ndarray, names: list[str], grouping: str) -> dict[str, Any]:
-        if not self.training_check:
-            return {"test": None, "in_control": None, "warning": None, "drifting": []}
-        loadings = None if self.pca_ is None else self.pca_.loadings
-        if self.chart == "spe":  # its input is x'; test the component scores x' P'
-            assert loadings is not None
-            u = u @ loadings
-        report = training_check(u, self.train_statistic_, self._round_ids, names,
-                                float(self.trend_alpha), loadings, self.feature_names_in_,
-                                grouping)
-        if report.get("note"):
-            logger.info(report["note"])
-        return report
 
     # ------------------------------------------------------------------ reported ARL0
     def _conditional(self) -> dict[str, Any] | None:

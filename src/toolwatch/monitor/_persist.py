@@ -58,6 +58,11 @@ def monitor_to_dict(mon: Monitor) -> dict[str, Any]:
         "state": mon.state_,
         "arl_report": mon.arl_report_,
         "extra": getattr(mon, "extra_", {}),
+        "training_check": getattr(mon, "training_check_", None),
+        "n_rounds": getattr(mon, "n_rounds_", None),
+        "round_covariance": None if getattr(mon, "between_round_covariance_", None) is None
+        else {"between": np.asarray(mon.between_round_covariance_).tolist(),
+              "within": np.asarray(mon.within_round_covariance_).tolist()},
         "extractor": getattr(mon, "extractor_", None),
         "wear_estimate": getattr(mon, "wear_estimate_", None),
     }
@@ -107,6 +112,13 @@ def monitor_from_dict(cls: type[Monitor], d: dict[str, Any]) -> Monitor:
         mon.state_ = d["state"]
         mon.arl_report_ = d["arl_report"]
         mon.extra_ = d.get("extra", {})
+        mon.training_check_ = d.get("training_check") or {
+            "test": None, "in_control": None, "warning": None, "drifting": [],
+            "note": "monitor file written before the training check"}
+        mon.n_rounds_ = int(d.get("n_rounds") or 0)
+        rc = d.get("round_covariance")
+        mon.between_round_covariance_ = None if rc is None else np.asarray(rc["between"], float)
+        mon.within_round_covariance_ = None if rc is None else np.asarray(rc["within"], float)
         mon.extractor_ = d.get("extractor")
         mon.wear_estimate_ = d.get("wear_estimate")
     except (KeyError, TypeError, ValueError) as exc:

@@ -111,6 +111,7 @@ def training_check(
     loadings: np.ndarray | None = None,
     feature_names: Sequence[str] | None = None,
     grouping: str = "groups",
+    statistic_from: int = 0,
 ) -> dict[str, Any]:
     """Trend test on the training rounds of every chart input and of the chart statistic.
 
@@ -136,6 +137,11 @@ def training_check(
     grouping : str
         How the rounds were formed (``"groups"`` or ``"blocks of 40 samples"``), for the
         report.
+    statistic_from : int, default 0
+        First training sample whose statistic is comparable with the rest: ``w - 1`` for
+        a moving window, whose growing part (Eq. 13, ``k < w``) has a larger spread. The
+        statistic's round medians use the samples from there on (rounds without any are
+        left out of that series).
 
     Returns
     -------
@@ -157,14 +163,21 @@ def training_check(
             f"{MIN_ROUNDS}; pass the round of each row (groups=, --group-by)"
         )
         return report
-    med = round_medians(np.column_stack([u, statistic]), ids)
+    med = round_medians(u, ids)
+    late = np.arange(ids.size) >= statistic_from
+    stat_rounds = np.unique(ids[late])
+    stat_med = np.array([np.median(np.asarray(statistic)[late & (ids == r)])
+                         for r in stat_rounds])
     labels = [*names, "chart statistic"]
     level = float(alpha) / len(labels)  # Bonferroni over the series tested
     report["level"] = level
     drifting: list[str] = []
     texts: list[str] = []
     for j, label in enumerate(labels):
-        tau, p = mann_kendall(med[:, j])
+        series = med[:, j] if j < med.shape[1] else stat_med
+        if series.size < MIN_ROUNDS:
+            continue
+        tau, p = mann_kendall(series)
         up = tau > 0
         item: dict[str, Any] = {"name": label, "tau": tau, "p_value": p,
                                 "direction": "rises" if up else "falls", "drifting": p < level}
