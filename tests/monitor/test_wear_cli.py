@@ -57,7 +57,10 @@ def test_train_then_estimate_matches_the_python_api(tmp_path, capsys):
     assert res["streams"][0]["alarm_index"] == want.alarm_index is not None
     got = [p["estimate"] for p in res["points"] if p["tool"] == "T1"]
     np.testing.assert_allclose(got, want.estimate, rtol=1e-12)
-    assert main(["wear-estimate", str(out), str(table), "--where", "tool == 'T2'"]) == 0
+    png = tmp_path / "wear.png"
+    assert main(["wear-estimate", str(out), str(table), "--where", "tool == 'T2'",
+                 "--png", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     text = capsys.readouterr().out
     assert text.startswith("tool T2: WEAR ALARM at ") and "coverage" not in text
 
@@ -108,3 +111,5 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert "feature columns do not match the wear estimate's (4 against 5" in _error(capsys)
     assert main(["wear-estimate", str(table), str(table)]) == 2
     assert "is not a JSON wear file" in _error(capsys)
+    assert main(["wear-estimate", str(tmp_path / "w.json"), str(table), "--png", "x.xyz"]) == 2
+    assert "--png x.xyz: cannot write '.xyz' figures" in _error(capsys)

@@ -109,15 +109,23 @@ def wear_estimate(
     wear_column: str = typer.Option("wear", "--wear-column",
                                     help="Measured VB column, compared where present."),
     points: bool = typer.Option(False, "--points", help="List every row, not only alarms."),
+    png: Path | None = typer.Option(None, "--png",
+                                    help="Write the estimate of each tool as PNG (one panel "
+                                    "per tool)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Estimate VB with its interval for every row, each tool as one stream, and the alarm."""
+    from toolwatch.cli._common import check_figure_path
     from toolwatch.monitor._wear import WearEstimator
     from toolwatch.monitor._wear_table import estimate_streams, read_rows
 
+    check_figure_path(png, "--png")
     est = WearEstimator.load(wear_file)
     rows = read_rows(features, where)
-    result = estimate_streams(est, rows, "tool", wear_column)
+    result, scored = estimate_streams(est, rows, "tool", wear_column)
+    if png is not None:
+        _figure(png, scored, [s["stream"] for s in result["streams"]])
+        result["png"] = str(png)
     if as_json:
         emit_json({"wear_file": str(wear_file), **result})
         return
@@ -143,3 +151,20 @@ def wear_estimate(
             typer.echo(f"tool {name}: WEAR ALARM at {at} (VB >= {result['limit']:g} µm with "
                        f"{result['coverage']:.0%} confidence, {result['run_length']} in a "
                        f"row){extra}")
+
+
+def _figure(path: Path, scored: list, names: list[str | None]) -> None:
+    """One panel per stream: :func:`toolwatch.monitor._wear_plot.plot_wear`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from toolwatch.monitor._wear_plot import plot_wear
+
+    fig, axes = plt.subplots(len(scored), 1, figsize=(9, 3.2 * len(scored)), squeeze=False)
+    for ax, (_, res, measured), name in zip(axes[:, 0], scored, names, strict=True):
+        plot_wear(res, measured, ax=ax, title=f"tool {name or '-'}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -90,10 +90,16 @@ def aligned_features(est: WearEstimator, rows: WearRows) -> np.ndarray:
     return rows.X[:, [index[n] for n in want]]
 
 
-def estimate_streams(est: WearEstimator, rows: WearRows, stream_column: str | None = "tool",
-                     wear_column: str | None = None) -> dict[str, Any]:
+def estimate_streams(
+    est: WearEstimator, rows: WearRows, stream_column: str | None = "tool",
+    wear_column: str | None = None,
+) -> tuple[dict[str, Any], list[tuple[np.ndarray, WearResult, np.ndarray | None]]]:
     """Score each tool's rows as one stream: estimate, interval, run, alarm; error and
-    coverage where ``wear_column`` holds the measured VB."""
+    coverage where ``wear_column`` holds the measured VB.
+
+    Returns the summary (JSON types) and, per stream, its row indices, its
+    :class:`WearResult` and the measured VB of its rows (or None).
+    """
     X = aligned_features(est, rows)
     meta = rows.meta
     if stream_column is not None and stream_column in meta.columns:
@@ -101,6 +107,7 @@ def estimate_streams(est: WearEstimator, rows: WearRows, stream_column: str | No
     else:
         keys = pd.Series([None] * len(meta))
     streams, points = [], []
+    scored: list[tuple[np.ndarray, WearResult, np.ndarray | None]] = []
     for key in dict.fromkeys(keys.tolist()):
         idx = np.flatnonzero((keys == key).to_numpy() if key is not None
                              else keys.isna().to_numpy())
@@ -121,13 +128,14 @@ def estimate_streams(est: WearEstimator, rows: WearRows, stream_column: str | No
                 inside = (res.lower[ok] <= measured[ok]) & (measured[ok] <= res.upper[ok])
                 summary["coverage"] = float(inside.mean())
         streams.append(summary)
+        scored.append((idx, res, measured))
         for i, j in enumerate(idx):
             points.append({**_row_meta(meta, int(j)), "estimate": float(res.estimate[i]),
                            "lower": _finite(res.lower[i]), "upper": _finite(res.upper[i]),
                            "run": int(res.run_length_at[i]),
                            "measured": None if measured is None else _finite(measured[i])})
     return {"coverage": float(est.coverage), "limit": float(est.limit),
-            "run_length": int(est.run_length), "streams": streams, "points": points}
+            "run_length": int(est.run_length), "streams": streams, "points": points}, scored
 
 
 def _finite(v: float) -> float | None:
