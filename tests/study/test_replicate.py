@@ -64,7 +64,12 @@ def test_quick_replication_holds_every_measure(replicated):
     assert {"paper", "subgroup"} <= scales
     assert {e["features"] for e in doc["scatter"]} == {"nofrf", "nofrf_life"}
     assert {e["lives"] for e in doc["scatter"]} == {"wear", "null"}
-    assert "available" in doc["wear_estimate"]
+    estimate = doc["wear_estimate"]
+    assert estimate["available"], estimate  # 4 wear lives: leave one out, train on 3
+    for name in SETS:
+        got = estimate["sets"][name]
+        if "error" not in got:
+            assert got["median_abs_error_um"] >= 0 and 0 <= got["coverage"] <= 1
     assert {"recommended_false_alarm_share_le_5pct", "reported_arl0_within_2x",
             "fixed_structure_scatter_ratio", "wear_estimate"} <= set(doc["done_when"])
     assert (out / "replication.png").stat().st_size > 10_000

@@ -364,7 +364,8 @@ def done_when(doc: dict[str, Any]) -> dict[str, Any]:
         None if not rec else {f"{e['features']} @ {e['null_vb_um']:g} um":
                               e["share_false_alarm"] <= 0.05 for e in rec})
     out["reported_arl0_within_2x"] = {
-        f"{e['features']} {e['chart']} @ {e['null_vb_um']:g} um": e["plugin_verdict"]
+        f"{e['features']} {e['chart']} @ {e['null_vb_um']:g} um":
+            {"plugin": e["plugin_verdict"], "conditional": e["conditional_verdict"]}
         for e in doc["arl0_check"]}
     per_mode: dict[str, dict[tuple[str, int], float]] = {}
     for e in doc["scatter"]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -22,9 +23,7 @@ def wear_estimate_check(lives: Sequence[Life], out_dir: Path | None,
     of the left-out lives. ``{"available": False, "reason": ...}`` when the monitor has
     no wear estimate or there are fewer than three wear lives.
     """
-    import toolwatch.monitor as monitor
-
-    loo = getattr(monitor, "leave_one_life_out", None)
+    loo = _leave_one_life_out()
     if loo is None:
         return {"available": False, "reason": "the monitor has no leave_one_life_out"}
     wear = [life for life in lives if life.kind == "wear"]
@@ -40,8 +39,11 @@ def wear_estimate_check(lives: Sequence[Life], out_dir: Path | None,
         table = pd.concat(frames, ignore_index=True)
         feats = [c for c in table.columns if c not in LIFE_META]
         try:
-            res = loo(table[feats].to_numpy(dtype=float), table["wear"].to_numpy(dtype=float),
-                      table["life"].to_numpy(), coverage=0.9)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = loo(table[feats].to_numpy(dtype=float),
+                          table["wear"].to_numpy(dtype=float), table["life"].to_numpy(),
+                          coverage=0.9)
         except ToolwatchError as exc:
             out["sets"][name] = {"error": " ".join(str(exc).split())}
             continue
@@ -58,3 +60,17 @@ def wear_estimate_check(lives: Sequence[Life], out_dir: Path | None,
             "target": "median absolute error <= 30 um, coverage 85-95 % (issue 13)",
         }
     return out
+
+
+def _leave_one_life_out() -> Any:
+    """``toolwatch.monitor.leave_one_life_out``, or its module's while not exported."""
+    import toolwatch.monitor as monitor
+
+    loo = getattr(monitor, "leave_one_life_out", None)
+    if loo is not None:
+        return loo
+    try:
+        from toolwatch.monitor._wear_cv import leave_one_life_out
+    except ImportError:
+        return None
+    return leave_one_life_out
