@@ -141,6 +141,38 @@ CASES: dict[str, Case] = {
         wrong=(("report", "$text"), ("report", "$bad_results"), ("report", "$binary_results"),
                ("report", "$list_results")),
         json=("report", "$results", "--json")),
+    "features-report": Case(
+        ("--wear-column", "--json", "--output"),
+        missing=(("features-report", "$missing.parquet"),),
+        wrong=(("features-report", "$text"), ("features-report", "$fake_parquet")),
+        bad=(("no 'vb' column", ("features-report", "$wear_table", "--wear-column", "vb")),),
+        json=("features-report", "$wear_table", "--json")),
+    "wear-train": Case(
+        ("--wear-column", "--lives", "--out", "--monitor", "--where", "--components",
+         "--alpha", "--log", "--coverage", "--weighting", "--limit", "--run-length", "--cv",
+         "--json"),
+        missing=(("wear-train", "$missing.parquet", "-o", "$out/w.json"),),
+        wrong=(("wear-train", "$text", "-o", "$out/w.json"),
+               ("wear-train", "$fake_parquet", "-o", "$out/w.json")),
+        bad=(("wear column 'wear' is missing", ("wear-train", "$table", "-o", "$out/w.json")),
+             ("two", ("wear-train", "$wear_table", "-o", "$out/w.json", "--where",
+                      "tool == 'T1'"))),
+        json=("wear-train", "$wear_table", "-o", "$out/w.json", "--json")),
+    "wear-estimate": Case(
+        ("--where", "--wear-column", "--points", "--png", "--json"),
+        missing=(("wear-estimate", "$missing.json", "$wear_table"),
+                 ("wear-estimate", "$wear_file", "$missing.parquet")),
+        wrong=(("wear-estimate", "$text", "$wear_table"), ("wear-estimate", "$model",
+                                                           "$wear_table"),
+               ("wear-estimate", "$wear_file", "$text"),
+               ("wear-estimate", "$wear_file", "$fake_parquet")),
+        json=("wear-estimate", "$wear_file", "$wear_table", "--json")),
+    "replicate": Case(
+        ("--seeds", "--tools", "--quick", "--workers", "--no-grid", "--out", "--json"),
+        wrong=(("replicate", "--seeds", "1", "--quick", "-o", "$text"),),
+        bad=(("seeds", ("replicate", "--seeds", "0", "--quick", "-o", "$out/r")),),
+        why_no_json="the smallest replication simulates and extracts two seeds of lives "
+                    "(minutes); tests/study/test_replicate.py runs it and checks its JSON"),
     "serve": Case(
         ("--host", "--port", "--db", "--webhook", "--mqtt", "--mqtt-prefix", "--max-upload-mb",
          "--executor", "--dask-address", "--issue-token", "--json"),
@@ -245,6 +277,19 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
         paths[f"{kind}_results"] = d / f"{kind}_results"
         paths[f"{kind}_results"].mkdir()
         (paths[f"{kind}_results"] / "study.json").write_bytes(content)
+
+    # two tool lives with measured wear, for the wear estimate and the features report
+    wear_files, wear_meta = [], {}
+    for tool in ("T1", "T2"):
+        for k, wear in enumerate((80.0, 160.0, 240.0, 320.0)):
+            f = _write_tdms(d / f"{tool}_{k}.tdms", *_signals(rng, 6.0, gain=1 + wear / 400))
+            wear_files.append(f)
+            wear_meta[str(f)] = {"tool": tool, "layer": k + 1, "round": 1, "wear": wear}
+    paths["wear_table"] = d / "wear_features.parquet"
+    extract_features(wear_files, paths["wear_table"], extractor, length=1.0, every=1.0,
+                     file_meta=wear_meta)
+    paths["wear_file"] = d / "wear.json"
+    assert main(["wear-train", str(paths["wear_table"]), "-o", str(paths["wear_file"])]) == 0
 
     found = {k: str(v) for k, v in paths.items()}
     found["extractor"] = json.dumps(extractor.to_config())
