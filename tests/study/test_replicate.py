@@ -132,3 +132,31 @@ def test_bad_input_one_line_exit_2(tmp_path, capsys, args, message):
     assert code == 2
     assert err.count("\n") == 1 and message in err
     assert not (tmp_path / "r").exists() and not (tmp_path / "c").exists()
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("options, folder", [
+    ({"constant_wear_um": 100.0}, "constant-wear-100um"),
+    ({"freeze_wear_after": 2}, "freeze-after-L2"),
+    ({}, ""),
+])
+def test_demo_passes_the_wear_variant_to_the_simulator(tmp_path, monkeypatch, options, folder):
+    import toolwatch.simulate as simulate
+    from toolwatch.study import run_demo
+
+    seen = {}
+
+    def fake(out_dir, **kwargs):
+        seen.update(kwargs, out_dir=Path(out_dir))
+        raise _Stop
+
+    monkeypatch.setattr(simulate, "simulate_experiment", fake)
+    with pytest.raises(_Stop):
+        run_demo(tmp_path / "out", quick=True, cache_dir=tmp_path / "cache", n_workers=1,
+                 **options)
+    assert seen["constant_wear_um"] == options.get("constant_wear_um")
+    assert seen["freeze_wear_after"] == options.get("freeze_wear_after")
+    assert seen["out_dir"] == tmp_path / "cache" / folder  # the default cache is kept
