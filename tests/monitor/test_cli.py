@@ -149,3 +149,38 @@ def test_train_refuses_nan_features_and_a_singular_covariance(tmp_path, capsys):
     err = _one_line_error(capsys)
     assert re.search(r"singular \(rank 6 of 7\): G1@167.00Hz, G1@168.00Hz, G2@340.00Hz are "
                      r"linearly dependent.*nothing was fitted", err)
+
+
+def test_train_rounds_chart_names_the_break_in_and_stores_the_extractor(tmp_path, capsys):
+    """Training layers 1-2 with a break-in (features settle over the first rounds):
+    --scale rounds groups by layer and round, the warning names the drift, the file
+    carries the table's extractor configuration and the ARL0 distribution."""
+    rng = np.random.default_rng(7)
+    meta, X = tool_life("T1", rng)
+    rounds = (meta["layer"] - 1) * 6 + meta["round"] - 1
+    X[:, 0] += 4.0 * X[:120, 0].std() * np.exp(-rounds.to_numpy() / 3.0)  # break-in
+    path = tmp_path / "f.parquet"
+    config = {"kind": "nofrf", "orders": 3, "band": [167.0, 177.0]}
+    write_features(path, meta, X, [f"G1@{167 + j}.00Hz" for j in range(6)], config)
+    out = tmp_path / "m.json"
+    assert main(["train", str(path), "--train-where", "layer <= 2", "-o", str(out),
+                 "--scale", "rounds", "--limit", "f", "--components", "3", "--json"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert summary["n_rounds"] == 12 and summary["group_by"] == "auto"
+    assert summary["scale"] == "rounds" and summary["extractor"] is True
+    assert summary["training_check"]["in_control"] is False
+    assert "warning: the training data drift over their 12 rounds" in captured.err
+    # the drift lies outside the 3 kept components; the feature itself is named
+    assert "G1@167.00Hz falls" in captured.err
+    assert summary["arl0"]["q10"] is None or summary["arl0"]["q10"] > 0
+    mon = Monitor.load(out)
+    assert mon.extractor_ == config and mon.n_rounds_ == 12
+    assert len(mon.arl_report_["arl0_conditional"]["values"]) > 0
+    # without groups the monitor uses consecutive blocks; a bad column is one line, exit 2
+    assert main(["train", str(path), "--train-where", "layer <= 2", "-o", str(out),
+                 "--group-by", "none", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["group_by"] is None
+    assert main(["train", str(path), "--train-where", "layer <= 2", "-o", str(out),
+                 "--group-by", "cut"]) == 2
+    assert "--group-by column(s) cut not in the table" in _one_line_error(capsys)

@@ -21,8 +21,14 @@ def train(
     components: float = typer.Option(0.99, "--components",
                                      help="Variance fraction to keep, or a count (>= 1)."),
     window: int = typer.Option(20, "--window", help="Moving-window length w."),
-    scale: str = typer.Option("paper", "--scale",
-                              help="Factor of Eq. 15: paper (R') or subgroup (n_k)."),
+    scale: str = typer.Option(
+        "paper", "--scale",
+        help="paper (Eq. 13-15), subgroup (factor n_k) or rounds (between-round "
+             "covariance; the recommended chart, with --limit f)."),
+    group_by: str = typer.Option(
+        "auto", "--group-by",
+        help="Column(s) naming each row's round (comma-separated), 'auto' (layer and "
+             "round) or 'none' (consecutive blocks)."),
     limit: str = typer.Option("kde", "--limit", help="kde, f, chi2, bootstrap or jm."),
     alpha: float = typer.Option(0.001, "--alpha", help="Nominal false-alarm rate per point."),
     run_length: int = typer.Option(7, "--run-length", help="Successive points for an alarm."),
@@ -34,16 +40,19 @@ def train(
     from toolwatch.monitor._tables import train_on_table, train_summary
 
     n_comp = int(components) if components >= 1 else components
-    mon, sel = train_on_table(features, train_where, tool, chart=chart, pca=not no_pca,
+    mon, sel = train_on_table(features, train_where, tool, group_by, chart=chart,
+                              pca=not no_pca,
                               n_components=n_comp, window=window, scale=scale, limit=limit,
                               alpha=alpha, run_length=run_length, singular=singular)
     mon.save(out)
     summary = {**train_summary(mon, sel), "monitor": str(out)}
     rep = summary["arl_report"]
+    drift = mon.training_check_.get("warning")
     if as_json:
         emit_json(summary)
-        if rep.get("warning"):
-            typer.echo(f"warning: {rep['warning']}", err=True)
+        for text in (drift, rep.get("warning")):
+            if text:
+                typer.echo(f"warning: {text}", err=True)
         return
     typer.echo(f"trained {chart} monitor on {summary['n_train']} samples of tool "
                f"{sel.tool or '-'} ({summary['n_features']} features -> "
@@ -54,8 +63,23 @@ def train(
             bound = ">= " if e["n_censored"] else ""
             typer.echo(f"  {key.replace('_', ' ')}: {bound}{e['arl']:.1f} samples "
                        f"(se {e['se']:.1f}, {e['n_censored']}/{e['n_reps']} censored)")
-    if rep.get("warning"):
-        typer.echo(f"warning: {rep['warning']}", err=True)
+    typer.echo(f"  training rounds: {mon.n_rounds_} "
+               f"({'by ' + group_by if summary['group_by'] else 'consecutive blocks'})")
+    a0 = summary["arl0"]
+    if a0["q10"] is not None or a0["median"] is not None or mon.arl_report_.get(
+            "arl0_conditional"):
+        c = mon.arl_report_["arl0_conditional"]
+        typer.echo(f"  ARL0 with estimation error ({len(c['values'])} round-bootstrap "
+                   f"refits): 10 % quantile {_arl(mon.arl0_q10_)}, median "
+                   f"{_arl(mon.arl0_median_)}; plug-in {_arl(mon.arl0_plugin_)} samples")
+    for text in (drift, rep.get("warning")):
+        if text:
+            typer.echo(f"warning: {text}", err=True)
+
+
+def _arl(value: float) -> str:
+    return "never (no alarm on any stream of training rounds)" if value == float(
+        "inf") else f"{value:.0f}"
 
 
 @app.command("monitor")

@@ -183,8 +183,8 @@ def arl_report(mon: Monitor, u: np.ndarray) -> dict[str, Any]:
     return report
 
 
-def run_training_check(mon: Monitor, u: np.ndarray, names: list[str], grouping: str,
-                       ids: np.ndarray) -> dict[str, Any]:
+def run_training_check(mon: Monitor, X: np.ndarray, u: np.ndarray, names: list[str],
+                       grouping: str, ids: np.ndarray) -> dict[str, Any]:
     """The training check of a fitted monitor (:func:`training_check` on its chart input)."""
     if not mon.training_check:
         return {"test": None, "in_control": None, "warning": None, "drifting": []}
@@ -192,9 +192,10 @@ def run_training_check(mon: Monitor, u: np.ndarray, names: list[str], grouping: 
     if mon.chart == "spe":  # its input is x'; test the component scores x' P'
         assert loadings is not None
         u = u @ loadings
+    feats = None if mon.pca_ is None else mon.pca_.standardize(X)
     report = training_check(u, mon.train_statistic_, ids, names,
                             float(mon.trend_alpha), loadings, mon.feature_names_in_,
-                            grouping, startup(mon))
+                            grouping, startup(mon), feats)
     if report.get("note"):
         logger.info(report["note"])
     return report

@@ -316,7 +316,8 @@ class Monitor(BaseEstimator):
             "last_time": None if t is None else float(t[-1]),
         }
         self.state_ = json.loads(json.dumps(self.train_state_))
-        self.training_check_ = run_training_check(self, u, names, grouping, self._round_ids)
+        self.training_check_ = run_training_check(self, Xa, u, names, grouping,
+                                                  self._round_ids)
         self.arl_report_ = arl_report(self, u) if self.arl else tail_report(self)
         if self.arl and self.arl_boot:
             self.arl_report_["arl0_conditional"] = conditional_arl0(

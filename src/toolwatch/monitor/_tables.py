@@ -13,7 +13,12 @@ import pandas as pd
 
 from toolwatch._errors import DataError
 from toolwatch.monitor._monitor import Monitor
-from toolwatch.monitor._results import CalibrationWarning, ChartResult, Contributions
+from toolwatch.monitor._results import (
+    CalibrationWarning,
+    ChartResult,
+    Contributions,
+    TrainingDriftWarning,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -108,20 +113,69 @@ def select_rows(
     return TableSelection(meta[keep].reset_index(drop=True), X[keep], names, chosen, n_dropped)
 
 
+def round_labels(meta: pd.DataFrame, group_by: str | None = "auto") -> np.ndarray | None:
+    """The training round of every row, for ``Monitor.fit(groups=...)``.
+
+    ``group_by``: ``"auto"`` (default) takes the layer and round columns together
+    (``"L1-R3"``) where the table has both, the round column alone where it has only that,
+    and nothing otherwise; ``"none"`` (or None) gives no groups (the monitor then uses
+    consecutive blocks); any other value names one column, or several joined by commas.
+    """
+    if group_by is None or group_by == "none":
+        return None
+    if group_by == "auto":
+        have = [c for c in ("layer", "round") if c in meta.columns and meta[c].notna().all()]
+        if "round" not in have:
+            return None
+        cols = have
+    else:
+        cols = [c.strip() for c in group_by.split(",") if c.strip()]
+        missing = [c for c in cols if c not in meta.columns]
+        if missing or not cols:
+            raise DataError(
+                f"--group-by column(s) {', '.join(missing) or repr(group_by)} not in the table "
+                f"(it has {', '.join(map(str, meta.columns))}); e.g. --group-by layer,round"
+            )
+        empty = [c for c in cols if meta[c].isna().any()]
+        if empty:
+            raise DataError(f"--group-by column {empty[0]} has missing values in the "
+                            "training rows; label every row or pick another column")
+    parts = [meta[c].astype(str).to_numpy(dtype=object) for c in cols]
+    if len(parts) == 1:
+        return parts[0]
+    return np.array(["-".join(v) for v in zip(*parts, strict=True)], dtype=object)
+
+
+def _table_extractor(path: str | os.PathLike[str]) -> dict[str, Any] | None:
+    from toolwatch.features import read_features_config
+
+    config = read_features_config(path).get("config")
+    return config if isinstance(config, dict) else None
+
+
 def train_on_table(
-    path: str | os.PathLike[str], train_where: str, tool: str | None = None, **params: Any
+    path: str | os.PathLike[str], train_where: str, tool: str | None = None,
+    group_by: str | None = "auto", **params: Any
 ) -> tuple[Monitor, TableSelection]:
     """Fit a :class:`Monitor` on the rows of a feature table selected by ``train_where``.
 
-    A :class:`CalibrationWarning` is not raised here; its text is in
-    ``mon.arl_report_["warning"]`` for the caller to show.
+    The training rounds come from :func:`round_labels` (``group_by``); the table's
+    extractor configuration (its Parquet metadata) goes into ``mon.extractor_``, so the
+    monitor file carries it. A :class:`CalibrationWarning` or
+    :class:`TrainingDriftWarning` is not raised here; their texts are in
+    ``mon.arl_report_["warning"]`` and ``mon.training_check_["warning"]`` for the caller
+    to show.
     """
     sel = select_rows(path, train_where, tool)
+    groups = round_labels(sel.meta, group_by)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CalibrationWarning)
-        mon = Monitor(**params).fit(sel.X, sel.times, feature_names=sel.names)
+        warnings.simplefilter("ignore", TrainingDriftWarning)
+        mon = Monitor(**params).fit(sel.X, sel.times, feature_names=sel.names, groups=groups)
     mon.extra_ = {"train_where": train_where, "tool": sel.tool, "table": os.fspath(path),
-                  "n_train": len(sel.X), "n_dropped": sel.n_dropped}
+                  "n_train": len(sel.X), "n_dropped": sel.n_dropped,
+                  "group_by": None if groups is None else group_by}
+    mon.extractor_ = _table_extractor(path)
     return mon, sel
 
 
@@ -175,12 +229,32 @@ def contribution_summary(
             "top": [{"feature": n, "value": v} for n, v in contrib.top(top, i)]}, contrib
 
 
+def _json_safe(obj: Any) -> Any:
+    """``obj`` with infinite or NaN floats as None (strict JSON); an infinite ARL means the
+    chart never alarmed on any stream of the training rounds."""
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def train_summary(mon: Monitor, sel: TableSelection) -> dict[str, Any]:
-    """What ``toolwatch train`` reports: sizes, the limit and the ARL report."""
-    return {"tool": sel.tool, "n_train": len(sel.X), "n_dropped": sel.n_dropped,
-            "n_features": mon.n_features_in_, "n_components": mon.n_components_,
-            "chart": mon.chart, "ucl": float(mon.ucl_), "config": mon.get_params(),
-            "arl_report": mon.arl_report_}
+    """What ``toolwatch train`` reports: sizes, the limit, the ARL0 figures and report,
+    and the training check (infinite ARLs as None)."""
+    return _json_safe({
+        "tool": sel.tool, "n_train": len(sel.X), "n_dropped": sel.n_dropped,
+        "n_features": mon.n_features_in_, "n_components": mon.n_components_,
+        "n_rounds": mon.n_rounds_, "group_by": mon.extra_.get("group_by"),
+        "chart": mon.chart, "scale": mon.scale, "ucl": float(mon.ucl_),
+        "config": mon.get_params(),
+        "arl0": {"plugin": mon.arl0_plugin_, "q10": mon.arl0_q10_,
+                 "median": mon.arl0_median_},
+        "arl_report": mon.arl_report_, "training_check": mon.training_check_,
+        "extractor": mon.extractor_ is not None,
+    })
 
 
 def monitor_summary(res: ChartResult, sel: TableSelection) -> dict[str, Any]:

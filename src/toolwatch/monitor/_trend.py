@@ -112,8 +112,9 @@ def training_check(
     feature_names: Sequence[str] | None = None,
     grouping: str = "groups",
     statistic_from: int = 0,
+    features: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """Trend test on the training rounds of every chart input and of the chart statistic.
+    """Trend test on the training rounds of the chart inputs, the statistic and features.
 
     Parameters
     ----------
@@ -128,7 +129,7 @@ def training_check(
     alpha : float, default 0.05
         Family-wise level: each of the ``d + 1`` series is tested at ``alpha / (d + 1)``
         (Bonferroni), so a stationary training set is flagged with probability at most
-        ``alpha``.
+        ``alpha`` (``d + R + 1`` series with ``features``).
     loadings : ndarray, shape (R, d), optional
         PCA loadings; a drifting component is then explained by its three features of
         largest loading, each with the direction it moves in.
@@ -142,6 +143,9 @@ def training_check(
         a moving window, whose growing part (Eq. 13, ``k < w``) has a larger spread. The
         statistic's round medians use the samples from there on (rounds without any are
         left out of that series).
+    features : ndarray, shape (P1, R), optional
+        The standardised original features (with PCA): each is tested too, so a drift in
+        directions the kept components leave out is still found, and named.
 
     Returns
     -------
@@ -169,12 +173,19 @@ def training_check(
     stat_med = np.array([np.median(np.asarray(statistic)[late & (ids == r)])
                          for r in stat_rounds])
     labels = [*names, "chart statistic"]
+    fnames_all = list(feature_names) if feature_names is not None else []
+    if features is not None:
+        fmed = round_medians(features, ids)
+        if len(fnames_all) != fmed.shape[1]:
+            fnames_all = [f"x{i}" for i in range(fmed.shape[1])]
+        labels += fnames_all
     level = float(alpha) / len(labels)  # Bonferroni over the series tested
     report["level"] = level
     drifting: list[str] = []
-    texts: list[str] = []
+    texts: list[tuple[float, str]] = []
     for j, label in enumerate(labels):
-        series = med[:, j] if j < med.shape[1] else stat_med
+        d = med.shape[1]
+        series = med[:, j] if j < d else stat_med if j == d else fmed[:, j - d - 1]
         if series.size < MIN_ROUNDS:
             continue
         tau, p = mann_kendall(series)
@@ -194,14 +205,17 @@ def training_check(
                          for i in top]
                 item["features"] = feats
                 what += " - " + ", ".join(f"{f['feature']} {f['direction']}" for f in feats)
-            texts.append(what)
+            texts.append((p, what))
         report["series"].append(item)
     report["drifting"] = drifting
     report["in_control"] = not drifting
+    shown = [t for _, t in sorted(texts, key=lambda pt: pt[0])[:8]]  # the strongest
+    if len(texts) > len(shown):
+        shown.append(f"and {len(texts) - len(shown)} more")
     if drifting:
         report["warning"] = (
             f"the training data drift over their {m} rounds ({grouping}): "
-            + "; ".join(texts)
+            + "; ".join(shown)
             + ". The chart's reference mixes states (break-in?): train on rounds after "
             "the drift ends or read its alarms with care"
         )
