@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from sklearn.base import clone
+from threadpoolctl import threadpool_limits
 
 from toolwatch._errors import DataError
 from toolwatch.monitor._arl import ArlEstimate, _check_reps, _estimate, run_lengths
@@ -245,6 +246,32 @@ def _sim_space(mon: Monitor, X: np.ndarray) -> np.ndarray:
     return sim_stream(mon, mon._chart_input(X))
 
 
+def _refits(mon: Monitor, X: np.ndarray, ids: np.ndarray, rounds: list[np.ndarray],
+            names: list[str], n_boot: int, rng: np.random.Generator, kw: dict[str, Any]
+            ) -> tuple[list[float], int, int]:
+    """ARL0 on the original rounds of ``n_boot`` monitors refit on resampled rounds."""
+    m = len(rounds)
+    values: list[float] = []
+    censored = failed = 0
+    for _ in range(n_boot):
+        pick = rng.integers(0, m, m)
+        rows = np.concatenate([rounds[r] for r in pick])
+        groups = np.repeat(np.arange(m), [rounds[r].size for r in pick])
+        star = clone(mon).set_params(arl=False, arl_boot=0, training_check=False)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                star.fit(X[rows], groups=groups, feature_names=names)
+        except DataError:
+            failed += 1
+            continue
+        est = arl_rounds(star.engine_, star.ucl_, _sim_space(star, X), ids, random_state=rng,
+                         **kw)
+        values.append(est.arl)
+        censored += int(est.n_censored > 0 or not np.isfinite(est.arl))
+    return values, censored, failed
+
+
 def conditional_arl0(
     mon: Monitor,
     X: np.ndarray,
@@ -312,25 +339,9 @@ def conditional_arl0(
     kw: dict[str, Any] = {"run_length": int(mon.run_length), "rule": mon.rule,
           "rule_window": mon.rule_window, "n_reps": int(n_reps), "max_len": int(max_len)}
     plugin = arl_rounds(mon.engine_, mon.ucl_, _sim_space(mon, X), ids, random_state=rng, **kw)
-    values: list[float] = []
-    censored = failed = 0
     names = list(mon.feature_names_in_)
-    for _ in range(n_boot):
-        pick = rng.integers(0, m, m)
-        rows = np.concatenate([rounds[r] for r in pick])
-        groups = np.repeat(np.arange(m), [rounds[r].size for r in pick])
-        star = clone(mon).set_params(arl=False, arl_boot=0, training_check=False)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                star.fit(X[rows], groups=groups, feature_names=names)
-        except DataError:
-            failed += 1
-            continue
-        est = arl_rounds(star.engine_, star.ucl_, _sim_space(star, X), ids, random_state=rng,
-                         **kw)
-        values.append(est.arl)
-        censored += int(est.n_censored > 0 or not np.isfinite(est.arl))
+    with threadpool_limits(1):  # many small refits: one BLAS thread is faster
+        values, censored, failed = _refits(mon, X, ids, rounds, names, n_boot, rng, kw)
     v = np.asarray(values)
     return {
         "method": "round bootstrap (Gandy & Kvaloy 2013)",
