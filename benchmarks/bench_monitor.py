@@ -17,8 +17,17 @@ R = 243 correlated features (Gaussian, 99 % variance kept by PCA).
    7 successive points. The UCL over training seeds, and the run lengths the trained
    monitor reports (``arl_report_``: plug-in simulation and block bootstrap) beside the
    run lengths of the same trained chart on fresh streams of the true process.
+6. Rounds (issue 13): features with a random effect per round cut (12 training rounds of
+   30 samples, 3 features, between-round SD ``beta`` times the within-round SD). For the
+   paper's chart, the subgroup-scaled one and the recommended chart
+   (``RECOMMENDED_CHART``: between-round covariance, F limit), fit with the rounds as
+   ``groups``: the ARL0 each reports (plug-in, and the 10 % quantile and median of the
+   round bootstrap) beside the true conditional ARL0 of that trained chart (fresh
+   streams of new rounds of the same process, ``Monitor.score``) and the share of
+   24-round null lives (720 samples) with a false alarm.
 
-Run: ``.venv/bin/python benchmarks/bench_monitor.py [--quick] [--no-calibration] [--json OUT]``
+Run: ``.venv/bin/python benchmarks/bench_monitor.py [--quick] [--no-calibration]
+[--rounds-only] [--json OUT]``
 """
 
 from __future__ import annotations
@@ -34,7 +43,15 @@ import numpy as np
 from scipy import optimize, stats
 from sklearn.decomposition import PCA
 
-from toolwatch.monitor import CalibrationWarning, Monitor, arl_simulate, kde_limit, mewma_arl
+from toolwatch.monitor import (
+    RECOMMENDED_CHART,
+    CalibrationWarning,
+    Monitor,
+    TrainingDriftWarning,
+    arl_simulate,
+    kde_limit,
+    mewma_arl,
+)
 
 
 def _best(fn: Any, repeats: int) -> float:
@@ -217,13 +234,60 @@ def bench_calibration(quick: bool) -> dict[str, Any]:
     return out
 
 
-def main(quick: bool = False, calibration: bool = True) -> dict[str, Any]:
+def _round_stream(rng: np.random.Generator, n_rounds: int, beta: float, per: int = 30,
+                  d: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    ids = np.repeat(np.arange(n_rounds), per)
+    effects = beta * rng.standard_normal((n_rounds, d))
+    return effects[ids] + rng.standard_normal((ids.size, d)), ids
+
+
+def bench_rounds(quick: bool) -> dict[str, Any]:
+    """Reported ARL0 (plug-in, round-bootstrap q10 / median) against the true one."""
+    n_seeds, n_streams, stream_rounds = (4, 10, 60) if quick else (12, 30, 200)
+    charts = {"paper": {}, "subgroup": {"scale": "subgroup"}, "recommended": RECOMMENDED_CHART}
+    out: dict[str, Any] = {}
+    for beta in (0.0, 0.5):
+        for name, params in charts.items():
+            rows = []
+            for seed in range(n_seeds):
+                rng = np.random.default_rng(1000 * seed + int(10 * beta))
+                X, ids = _round_stream(rng, 12, beta)
+                t0 = time.perf_counter()
+                m = Monitor(pca=False, arl_reps=30, arl_max_len=5000, random_state=seed,
+                            **params).fit(X, groups=ids)
+                fit_s = time.perf_counter() - t0
+                lengths, life_alarms = [], 0
+                for _ in range(n_streams):  # fresh rounds of the same process
+                    Y, _ = _round_stream(rng, stream_rounds, beta)
+                    a = m.score(Y).alarm_index
+                    lengths.append(Y.shape[0] if a is None else a + 1)
+                    life_alarms += a is not None and a < 720
+                rl = np.asarray(lengths, dtype=float)
+                rows.append({
+                    "seed": seed, "ucl": m.ucl_, "fit_s": fit_s,
+                    "reported_plugin": m.arl0_plugin_, "reported_q10": m.arl0_q10_,
+                    "reported_median": m.arl0_median_,
+                    "true_arl0": float(rl.mean()),
+                    "true_censored": int((rl >= stream_rounds * 30).sum()),
+                    "null_life_false_alarm_share": life_alarms / n_streams,
+                    "training_check_in_control": m.training_check_["in_control"],
+                })
+            out[f"beta={beta},{name}"] = rows
+    return out
+
+
+def main(quick: bool = False, calibration: bool = True,
+         rounds_only: bool = False) -> dict[str, Any]:
     warnings.simplefilter("ignore", CalibrationWarning)
+    warnings.simplefilter("ignore", TrainingDriftWarning)
+    if rounds_only:
+        return {"rounds": bench_rounds(quick)}
     repeats = 3 if quick else 7
     out = {"scoring": bench_scoring(repeats), "kde_limit": bench_kde(repeats),
            "arl": bench_arl(quick), "mewma_arl": bench_mewma(quick)}
     if calibration:
         out["calibration"] = bench_calibration(quick)
+        out["rounds"] = bench_rounds(quick)
     return out
 
 
@@ -232,9 +296,11 @@ if __name__ == "__main__":
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--json", type=Path)
     parser.add_argument("--no-calibration", action="store_true",
-                        help="Skip the calibration study (section 5, a few minutes).")
+                        help="Skip the calibration studies (sections 5-6, a few minutes).")
+    parser.add_argument("--rounds-only", action="store_true",
+                        help="Only section 6 (reported against true ARL0 with round effects).")
     args = parser.parse_args()
-    result = main(args.quick, not args.no_calibration)
+    result = main(args.quick, not args.no_calibration, args.rounds_only)
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:

@@ -123,3 +123,31 @@ def test_extractor_and_wear_estimate_slots_and_old_files(tmp_path):
     assert old.extractor_ is None and old.wear_estimate_ is None
     assert np.isnan(old.arl0_q10_) and old.training_check_["in_control"] is None
     assert np.array_equal(old.score(X).statistic, mon.score(X).statistic)
+
+
+def test_reported_arl0_median_within_2x_of_the_true_one_where_the_plugin_is_not():
+    """Rounds with a random effect (SD 0.5 of the within-round SD); the between-round
+    chart with a χ² limit at 1 % (finite run lengths). The true conditional ARL0 of each
+    trained chart: 30 fresh streams of new rounds, scored. The round bootstrap's median
+    (process "effects") is within 2x of it over six training sets; the plug-in figure
+    (the chart taken as the truth) is the optimistic one."""
+    rows = []
+    for seed in range(6):
+        rng = np.random.default_rng(50 + seed)
+        ids = np.repeat(np.arange(12), 30)
+        X = 0.5 * rng.standard_normal((12, 3))[ids] + rng.standard_normal((360, 3))
+        mon = Monitor(pca=False, scale="rounds", limit="chi2", alpha=0.01, arl_reps=10,
+                      arl_max_len=6000, arl_boot=20, arl_boot_reps=10, random_state=seed,
+                      training_check=False).fit(X, groups=ids)
+        lengths = []
+        for _ in range(30):
+            g = np.repeat(np.arange(200), 30)
+            Y = 0.5 * rng.standard_normal((200, 3))[g] + rng.standard_normal((6000, 3))
+            a = mon.score(Y).alarm_index
+            lengths.append(6000 if a is None else a + 1)
+        true = float(np.mean(lengths))
+        rows.append((mon.arl0_median_ / true, mon.arl0_plugin_ / true, mon.arl0_q10_ <= true))
+    med, plug, below = np.array(rows).T
+    assert 0.5 < np.median(med) < 2.0
+    assert np.median(plug) > 2.0 * np.median(med)
+    assert below.sum() >= 4

@@ -26,8 +26,11 @@ if TYPE_CHECKING:
     from toolwatch.monitor._monitor import Monitor
 
 
+PROCESSES = ("effects", "rounds")
+
+
 class RoundStream:
-    """Replicate streams made of whole rounds, drawn with replacement and laid end to end.
+    r"""Replicate streams of rounds laid end to end: resampled whole, or with new effects.
 
     Parameters
     ----------
@@ -40,6 +43,14 @@ class RoundStream:
         The first draw of each stream fills a moving window: it is the end of a random
         round, and monitoring then starts at the beginning of a fresh one (the convention
         of :func:`exact_round_arl`).
+    effects : bool, default False
+        ``False``: each new round is a training round drawn with replacement.
+        ``True``: it is the within-round residuals of a random training round,
+        :math:`t_p - \bar t_r`, moved to a new round mean
+        :math:`\bar{\bar t} + \sum_s g_s (\bar t_s - \bar{\bar t})` with
+        :math:`g_s \sim N(0, 1/(m-1))` iid, whose covariance is exactly the covariance
+        :math:`S_B` of the training round means. New rounds then differ from every
+        training round, as a new round cut does.
 
     Notes
     -----
@@ -48,43 +59,50 @@ class RoundStream:
     """
 
     def __init__(self, data: np.ndarray, ids: np.ndarray, rng: np.random.Generator,
-                 prefill: bool = False) -> None:
+                 prefill: bool = False, effects: bool = False) -> None:
         self.data = np.asarray(data, dtype=float)
         ids = np.asarray(ids, dtype=np.int64)
         self.rounds = [np.flatnonzero(ids == r) for r in range(int(ids.max()) + 1)]
         self.rng = rng
         self.pending: dict[int, np.ndarray] = {}
         self.prefill = prefill
+        self.effects = effects
+        means = np.stack([self.data[r].mean(axis=0) for r in self.rounds])
+        self.grand = means.mean(axis=0)
+        self.spread = (means - self.grand) / np.sqrt(max(len(self.rounds) - 1, 1))
 
-    def _tail(self, length: int) -> np.ndarray:
-        parts: list[np.ndarray] = []
-        n = 0
-        while n < length:
-            r = self.rounds[int(self.rng.integers(len(self.rounds)))]
-            parts.insert(0, r)
-            n += r.size
-        idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
-        return idx[idx.size - length :]
+    def _round(self) -> np.ndarray:
+        i = int(self.rng.integers(len(self.rounds)))
+        x = self.data[self.rounds[i]]
+        if not self.effects:
+            return x
+        g = self.rng.standard_normal(len(self.rounds))
+        return x - x.mean(axis=0) + self.grand + g @ self.spread
 
-    def _indices(self, rep: int, length: int) -> np.ndarray:
+    def _rows(self, rep: int, length: int) -> np.ndarray:
+        d = self.data.shape[1]
         if self.prefill and rep not in self.pending:
-            self.pending[rep] = np.zeros(0, dtype=np.int64)
-            return self._tail(length)
-        have = self.pending.get(rep, np.zeros(0, dtype=np.int64))
+            self.pending[rep] = np.zeros((0, d))
+            parts: list[np.ndarray] = []
+            n = 0
+            while n < length:
+                parts.insert(0, self._round())
+                n += len(parts[0])
+            tail = np.concatenate(parts) if parts else np.zeros((0, d))
+            return tail[len(tail) - length :]
+        have = self.pending.get(rep, np.zeros((0, d)))
         parts = [have]
-        n = have.size
+        n = len(have)
         while n < length:
-            r = self.rounds[int(self.rng.integers(len(self.rounds)))]
-            parts.append(r)
-            n += r.size
-        idx = np.concatenate(parts)
-        self.pending[rep] = idx[length:]
-        return idx[:length]
+            parts.append(self._round())
+            n += len(parts[-1])
+        rows = np.concatenate(parts)
+        self.pending[rep] = rows[length:]
+        return rows[:length]
 
     def draw(self, active: np.ndarray, length: int) -> np.ndarray:
         """The next ``length`` samples of each replicate stream in ``active``."""
-        idx = np.stack([self._indices(int(a), length) for a in active])
-        return self.data[idx]
+        return np.stack([self._rows(int(a), length) for a in active])
 
 
 #: Largest Markov chain (rounds x run counts) solved directly; beyond it, simulation.
@@ -217,27 +235,33 @@ def arl_rounds(
     n_reps: int = 200,
     max_len: int = 20000,
     random_state: int | np.random.Generator | None = 0,
+    process: str = "rounds",
 ) -> ArlEstimate:
-    """In-control ARL of a fixed chart on streams of resampled whole rounds.
+    """In-control ARL of a fixed chart on streams of rounds (:class:`RoundStream`).
 
-    Exact (:func:`exact_round_arl`, ``method="rounds-exact"``, ``se = 0``) for the
-    successive rule when the chart's memory stays within the previous round; otherwise
-    by simulation (``method="rounds"``), the moving window prefilled from the stream
-    itself, so the first monitored sample lies inside a round.
+    ``process="rounds"``: training rounds resampled whole; exact
+    (:func:`exact_round_arl`, ``method="rounds-exact"``, ``se = 0``) for the successive
+    rule when the chart's memory stays within the previous round, else simulated
+    (``method="rounds"``). ``process="effects"``: new rounds, the training rounds'
+    residuals with new round means (``method="effects"``), always simulated. The moving
+    window is prefilled from the stream itself.
     """
+    if process not in PROCESSES:
+        raise DataError(f"process must be one of {PROCESSES}, got {process!r}")
     d = np.asarray(data, dtype=float)
     if d.ndim == 1:
         d = d[:, None]
-    if rule == "successive":
+    if rule == "successive" and process == "rounds":
         arl = exact_round_arl(engine, ucl, d, ids, run_length)
         if arl is not None:
             return ArlEstimate(arl, 0.0, 0, 0, 0, "rounds-exact", 0.0)
     _check_reps(n_reps, max_len)
     rng = np.random.default_rng(random_state)
-    stream = RoundStream(d, ids, rng, prefill=isinstance(engine, T2Engine))
+    stream = RoundStream(d, ids, rng, prefill=isinstance(engine, T2Engine),
+                         effects=process == "effects")
     rl = run_lengths(engine, None, ucl, run_length, rule, rule_window, n_reps, max_len,
                      dim=d.shape[1], draw_active=stream.draw)
-    return _estimate(rl, max_len, "rounds", 0.0)
+    return _estimate(rl, max_len, process, 0.0)
 
 
 def _sim_space(mon: Monitor, X: np.ndarray) -> np.ndarray:
@@ -280,6 +304,7 @@ def conditional_arl0(
     n_reps: int = 20,
     max_len: int = 10000,
     random_state: int | None = 0,
+    process: str = "effects",
 ) -> dict[str, Any]:
     """Bootstrap distribution of the conditional in-control ARL of a trained monitor.
 
@@ -297,6 +322,12 @@ def conditional_arl0(
         Replicate streams per refit and their length cap (a refit with no alarm on any
         stream within ``max_len`` has ARL0 ``>= max_len``).
     random_state : int, optional
+    process : {"effects", "rounds"}, default "effects"
+        The stand-in for the process the ARL is measured on (:class:`RoundStream`):
+        new rounds (training residuals with new round means of the training rounds'
+        covariance), or the training rounds themselves resampled whole (exact where
+        :func:`exact_round_arl` applies). Only ``"effects"`` shows a chart rounds unlike
+        any training round, the usual source of false alarms.
 
     Returns
     -------
@@ -305,18 +336,18 @@ def conditional_arl0(
         ``plugin`` (the trained chart itself on the same round streams), ``n_boot``,
         ``n_failed`` (refits that could not be fitted, e.g. a singular covariance),
         ``n_censored`` (refits whose ARL0 is a lower bound), ``n_reps``, ``max_len``,
-        ``n_rounds``, ``method``.
+        ``n_rounds``, ``method``, ``process``.
 
     Notes
     -----
     For :math:`b = 1..B`: draw :math:`m` of the :math:`m` training rounds with
     replacement, concatenate them into a training stream :math:`D^*_b`, refit the whole
     monitor (standardisation, PCA, reference, covariance, limit) on it, and estimate the
-    in-control ARL of the refitted chart on streams of whole rounds drawn from the
-    *original* training rounds (:class:`RoundStream`), the empirical stand-in for the
-    process. The values :math:`\\mathrm{ARL}_0(\\hat\\theta^*_b; \\hat F)` estimate the
-    distribution of :math:`\\mathrm{ARL}_0(\\hat\\theta; F)` over training sets [1]_; the
-    10 % quantile is the figure to quote ("in 90 % of training sets the chart runs at
+    in-control ARL of the refitted chart on streams of rounds made from the *original*
+    training rounds (:class:`RoundStream`), the stand-in for the process. The values
+    :math:`\\mathrm{ARL}_0(\\hat\\theta^*_b; \\hat F)` estimate the distribution of
+    :math:`\\mathrm{ARL}_0(\\hat\\theta; F)` over training sets [1]_; the 10 % quantile
+    is the figure to quote ("in 90 % of training sets the chart runs at
     least this long before a false alarm"). Rounds, not points, are resampled, because
     samples of one round share its round effect. The Monte Carlo error of each value
     (``n_reps`` streams) widens the distribution a little.
@@ -337,7 +368,8 @@ def conditional_arl0(
     rounds = [np.flatnonzero(ids == r) for r in range(m)]
     rng = np.random.default_rng(random_state)
     kw: dict[str, Any] = {"run_length": int(mon.run_length), "rule": mon.rule,
-          "rule_window": mon.rule_window, "n_reps": int(n_reps), "max_len": int(max_len)}
+          "rule_window": mon.rule_window, "n_reps": int(n_reps), "max_len": int(max_len),
+          "process": process}
     plugin = arl_rounds(mon.engine_, mon.ucl_, _sim_space(mon, X), ids, random_state=rng, **kw)
     names = list(mon.feature_names_in_)
     with threadpool_limits(1):  # many small refits: one BLAS thread is faster
@@ -356,4 +388,5 @@ def conditional_arl0(
         "n_reps": int(n_reps),
         "max_len": int(max_len),
         "n_rounds": m,
+        "process": process,
     }

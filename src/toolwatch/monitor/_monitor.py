@@ -114,6 +114,9 @@ class Monitor(BaseEstimator):
         (0: none; only with ``arl=True``).
     arl_boot_reps : int, default 20
         Replicate streams per refit.
+    arl_process : {"effects", "rounds"}, default "effects"
+        What the bootstrapped charts run on: new rounds (training residuals with new
+        round means) or the training rounds resampled whole (:func:`conditional_arl0`).
     random_state : int, default 0
 
     Attributes
@@ -199,6 +202,7 @@ class Monitor(BaseEstimator):
         trend_alpha: float = 0.05,
         arl_boot: int = 40,
         arl_boot_reps: int = 20,
+        arl_process: str = "effects",
         random_state: int = 0,
     ) -> None:
         self.chart = chart
@@ -224,6 +228,7 @@ class Monitor(BaseEstimator):
         self.trend_alpha = trend_alpha
         self.arl_boot = arl_boot
         self.arl_boot_reps = arl_boot_reps
+        self.arl_process = arl_process
         self.random_state = random_state
 
     # ------------------------------------------------------------------ validation
@@ -322,7 +327,7 @@ class Monitor(BaseEstimator):
         if self.arl and self.arl_boot:
             self.arl_report_["arl0_conditional"] = conditional_arl0(
                 self, Xa, self._round_ids, int(self.arl_boot), int(self.arl_boot_reps),
-                int(self.arl_max_len), self.random_state,
+                int(self.arl_max_len), self.random_state, self.arl_process,
             )
         del self._round_ids
         if self.training_check_.get("warning"):

@@ -27,6 +27,8 @@ LIMITS = ("kde", "f", "chi2", "bootstrap", "jm")
 
 def validate_params(mon: Monitor) -> None:
     """Check the constructor arguments (at the start of ``fit``, scikit-learn style)."""
+    if mon.arl_process not in ("effects", "rounds"):
+        raise DataError(f"arl_process must be 'effects' or 'rounds', got {mon.arl_process!r}")
     if mon.chart not in CHARTS:
         raise DataError(f"chart must be one of {CHARTS}, got {mon.chart!r}")
     check_quantile(mon.alpha, "alpha", "0.001 for a 0.1 % false-alarm level")
