@@ -67,9 +67,11 @@ def test_quick_replication_holds_every_measure(replicated):
     estimate = doc["wear_estimate"]
     assert estimate["available"], estimate  # 4 wear lives: leave one out, train on 3
     for name in SETS:
-        got = estimate["sets"][name]
+        got = estimate["sets"][name]["by_life"]
         if "error" not in got:
             assert got["median_abs_error_um"] >= 0 and 0 <= got["coverage"] <= 1
+            assert 0 <= got["share_unbounded"] <= 1
+        assert "by_tool" in estimate["sets"][name]  # 2 tools: an error saying so
     assert {"recommended_false_alarm_share_le_5pct", "reported_arl0_within_2x",
             "fixed_structure_scatter_ratio", "wear_estimate"} <= set(doc["done_when"])
     assert (out / "replication.png").stat().st_size > 10_000

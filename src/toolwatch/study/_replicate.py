@@ -403,7 +403,8 @@ def summarize_replication(doc: dict[str, Any]) -> list[str]:
     for e in doc["null"]:
         lines.append(f"{e['features']} {e['chart']} on null lives at {e['null_vb_um']:g} µm: "
                      f"false alarm in {e['share_false_alarm']:.0%} of {e['lives']} lives, "
-                     f"{e['false_alarms_per_life']:.2g} per life; ARL0 {e['plugin_verdict']}.")
+                     f"{e['false_alarms_per_life']:.2g} per life; plug-in ARL0 "
+                     f"{e['plugin_verdict']}; conditional ARL0 {e['conditional_verdict']}.")
     if doc["config"]["recommended_chart_available"] is False:
         lines.append("The monitor has no recommended (between-round covariance) chart yet: "
                      "its measures are absent.")
