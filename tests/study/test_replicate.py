@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from toolwatch.cli import main
-from toolwatch.study import NULL_WEAR_UM, plan_lives, replicate
+from toolwatch.study import NULL_WEAR_UM, plan_lives, replicate, replication_markdown
 
 #: Every measure docs/study.md pre-registered, as keys of the JSON entries.
 WEAR_KEYS = {"features", "chart", "lives", "lives_alarmed", "vb_at_alarm_um",
@@ -77,6 +77,8 @@ def test_quick_replication_holds_every_measure(replicated):
     assert (out / "replication.png").stat().st_size > 10_000
     outcomes = pd.read_parquet(out / "outcomes.parquet")
     assert len(outcomes) == len(lives) * len(SETS) * len(charts)
+    tables = replication_markdown(doc)
+    assert tables.count("| nofrf_life | paper |") == 1 + len(NULL_WEAR_UM)
 
 
 @pytest.mark.slow

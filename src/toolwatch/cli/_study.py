@@ -174,12 +174,14 @@ def replicate(
     no_grid: bool = typer.Option(False, "--no-grid", help="Skip the sensitivity grid."),
     out: Path = typer.Option(Path("replication"), "--out", "-o", help="Results folder "
                              "(an interrupted run resumes from it)."),
+    markdown: bool = typer.Option(False, "--markdown", help="Print the measures as "
+                                  "Markdown tables instead of sentences."),
     as_json: bool = typer.Option(False, "--json", help="Print replication.json."),
 ) -> None:
     """Replicate the study over seeds with null lives; pre-registered measures and a figure."""
     from toolwatch.parallel import get_executor
     from toolwatch.study import replicate as run_replication
-    from toolwatch.study import summarize_replication
+    from toolwatch.study import replication_markdown, summarize_replication
 
     if out.exists() and not out.is_dir():
         raise FileFormatError(f"{out} is a file; give a folder for --out")
@@ -192,6 +194,9 @@ def replicate(
                               executor=executor, grid=not no_grid, progress=progress)
     if as_json:
         emit_json(doc)
+        return
+    if markdown:
+        console.print(replication_markdown(doc), highlight=False, soft_wrap=True, markup=False)
         return
     for line in summarize_replication(doc):
         console.print(f"- {line}", highlight=False, soft_wrap=True)

@@ -24,6 +24,7 @@ Replication over seeds (docs/study.md, pre-registered measures)
 ---------------------------------------------------------------
 replicate              -- K seeds of wear lives + constant-wear null lives -> replication.json
 summarize_replication  -- sentences saying what the replication found
+replication_markdown   -- the measures as Markdown tables
 plan_lives             -- the lives of a replication (wear, then null per seed)
 plot_replication       -- VB at first alarm per feature set x chart, false alarms on null lives
 count_alarms           -- alarms of a k-in-a-row rule, restarting after each
@@ -68,6 +69,7 @@ from toolwatch.study._replicate import (
     REPLICATE_SCALES,
     plan_lives,
     replicate,
+    replication_markdown,
     summarize_replication,
 )
 from toolwatch.study._run import (
@@ -94,7 +96,7 @@ from toolwatch.study._types import ChartTrace
 __all__ = [
     "NULL_WEAR_UM", "REPLICATE_SCALES", "ChannelRmsExtractor", "HarmonicAmplitudeExtractor",
     "arl_verdict", "count_alarms", "harmonic_amplitudes", "null_summary", "plan_lives",
-    "plot_replication", "quantile_summary", "replicate", "round_scatter",
+    "plot_replication", "quantile_summary", "replicate", "replication_markdown", "round_scatter",
     "summarize_replication", "wear_summary", "wear_variant",
     "DEFAULT_CHARTS", "DEMO_SCALES", "META_COLUMNS", "NOT_MEASURED", "NO_ALARM", "PAPER_CHART",
     "PAPER_TABLE_II", "ChartTrace", "StudyResult", "alarm_rows", "default_extractors",

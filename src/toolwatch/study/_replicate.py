@@ -405,7 +405,122 @@ def summarize_replication(doc: dict[str, Any]) -> list[str]:
                      f"false alarm in {e['share_false_alarm']:.0%} of {e['lives']} lives, "
                      f"{e['false_alarms_per_life']:.2g} per life; plug-in ARL0 "
                      f"{e['plugin_verdict']}; conditional ARL0 {e['conditional_verdict']}.")
+    lines += _comparison(doc)
     if doc["config"]["recommended_chart_available"] is False:
         lines.append("The monitor has no recommended (between-round covariance) chart yet: "
                      "its measures are absent.")
     return lines
+
+
+def _comparison(doc: dict[str, Any]) -> list[str]:
+    """Per chart: the NOFRF sets against the baselines, on the wear and the null lives."""
+    lines = []
+    null_fa: dict[tuple[str, str], float] = {}
+    for e in doc["null"]:
+        key = (e["features"], e["chart"])
+        null_fa[key] = max(null_fa.get(key, 0.0), e["share_false_alarm"])
+    for chart in dict.fromkeys(e["chart"] for e in doc["wear"]):
+        per = {e["features"]: e for e in doc["wear"] if e["chart"] == chart}
+        nofrf = [f for f in per if f.startswith("nofrf")]
+        base = [f for f in per if not f.startswith("nofrf")]
+        if not nofrf or not base:
+            continue
+        best_n = max(nofrf, key=lambda f: per[f]["share_in_window"])
+        best_b = max(base, key=lambda f: per[f]["share_in_window"])
+        n_share, b_share = per[best_n]["share_in_window"], per[best_b]["share_in_window"]
+        verdict = ("better than" if n_share > b_share else
+                   "no better than" if n_share == b_share else "worse than")
+        lines.append(
+            f"{chart} chart: the best NOFRF set ({best_n}) alarmed in [250, 320] µm for "
+            f"{n_share:.0%} of the wear lives, the best baseline ({best_b}) for {b_share:.0%}: "
+            f"NOFRFs did {verdict} the baselines; false alarms on null lives (worst VB): "
+            f"{best_n} {null_fa.get((best_n, chart), float('nan')):.0%}, "
+            f"{best_b} {null_fa.get((best_b, chart), float('nan')):.0%}.")
+    return lines
+
+
+def _fmt(value: Any, spec: str = ".0f") -> str:
+    return "—" if value is None else format(value, spec)
+
+
+def replication_markdown(doc: dict[str, Any]) -> str:
+    """The replication's measures as Markdown tables (docs/study.md quotes them).
+
+    Wear lives (VB at the first alarm, round cuts from 300 µm, shares), null lives
+    (false alarms, observed and reported ARL0 with the verdicts), the sensitivity grid
+    summarised per feature set × scale, the within-round scatter and the wear estimate.
+    """
+    out = ["| features | chart | alarmed | VB at alarm, median (10-90 %) µm | round cuts from "
+           "300 µm, median (10-90 %) | in [250, 320] | < 250 | > 320 | never |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for e in doc["wear"]:
+        vb, rc = e["vb_at_alarm_um"], e["rounds_after_vb300"]
+        out.append(f"| {e['features']} | {e['chart']} | {e['lives_alarmed']}/{e['lives']} | "
+                   f"{_fmt(vb['median'])} ({_fmt(vb['q10'])}-{_fmt(vb['q90'])}) | "
+                   f"{_fmt(rc['median'], '+.0f')} ({_fmt(rc['q10'], '+.0f')} to "
+                   f"{_fmt(rc['q90'], '+.0f')}) | {e['share_in_window']:.0%} | "
+                   f"{e['share_before_250']:.0%} | {e['share_after_320']:.0%} | "
+                   f"{e['share_never']:.0%} |")
+    out += ["", "| features | chart | null VB | lives with a false alarm | false alarms per "
+            "life | observed ARL0 | plug-in ARL0 | conditional ARL0 (q10) | verdict "
+            "(plug-in / conditional) |", "|---|---|---|---|---|---|---|---|---|"]
+    for e in doc["null"]:
+        obs = f"{'≥ ' if e['arl0_observed_is_lower_bound'] else ''}{e['arl0_observed']:.0f}"
+        out.append(f"| {e['features']} | {e['chart']} | {e['null_vb_um']:g} µm | "
+                   f"{e['share_false_alarm']:.0%} of {e['lives']} | "
+                   f"{e['false_alarms_per_life']:.1f} | {obs} | {_fmt(e['arl0_plugin'])} | "
+                   f"{_fmt(e['arl0_conditional'])} | {_short(e['plugin_verdict'])} / "
+                   f"{_short(e['conditional_verdict'])} |")
+    grid = pd.DataFrame(doc["grid"])
+    if len(grid):
+        out += ["", "| features | scale | configurations | median VB at alarm, median over "
+                "configurations (range) µm | share alarmed in L3 (range) | share in "
+                "[250, 320] (range) | null lives with a false alarm (range) | configurations "
+                "with no null false alarm and ≥ 50 % in [250, 320] |",
+                "|---|---|---|---|---|---|---|---|"]
+        for (features, scale), sel in grid.groupby(["features", "scale"], sort=False):
+            vb = sel["median_vb_at_alarm_um"].dropna()
+            fa = sel["share_null_false_alarm"].astype(float)
+            good = int(((fa == 0) & (sel["share_in_window"] >= 0.5)).sum())
+            out.append(
+                f"| {features} | {scale} | {len(sel)} | "
+                f"{_fmt(vb.median() if len(vb) else None)} ({_fmt(vb.min() if len(vb) else None)}"
+                f"-{_fmt(vb.max() if len(vb) else None)}) | "
+                f"{sel['share_alarmed_layer3'].median():.0%} "
+                f"({sel['share_alarmed_layer3'].min():.0%}-{sel['share_alarmed_layer3'].max():.0%})"
+                f" | {sel['share_in_window'].median():.0%} ({sel['share_in_window'].min():.0%}-"
+                f"{sel['share_in_window'].max():.0%}) | {fa.median():.0%} ({fa.min():.0%}-"
+                f"{fa.max():.0%}) | {good} |")
+    if doc["scatter"]:
+        out += ["", "| features | lives | order | round cuts | within-round SD of log10 mean "
+                "|G_n|, median (min-max) | snapshots with mean |G_n| = 0 |",
+                "|---|---|---|---|---|---|"]
+        for e in doc["scatter"]:
+            out.append(f"| {e['features']} | {e['lives']} | {e['order']} | {e['rounds']} | "
+                       f"{_fmt(e['median_sd_log10'], '.3f')} ({_fmt(e['min_sd_log10'], '.3f')}-"
+                       f"{_fmt(e['max_sd_log10'], '.3f')}) | {e['snapshots_zero']} |")
+    est = doc["wear_estimate"]
+    if est.get("available"):
+        out += ["", "| features | left out | median abs. error, layers 3-6 (µm) | coverage of "
+                "the 90 % interval | unbounded intervals | median width (µm) |",
+                "|---|---|---|---|---|---|"]
+        for name, entry in est["sets"].items():
+            for by in ("by_life", "by_tool"):
+                e = entry.get(by, {})
+                if "error" in e or not e:
+                    out.append(f"| {name} | {by[3:]} | {e.get('error', '—')} | | | |")
+                    continue
+                out.append(f"| {name} | one {by[3:]} ({e['groups']}) | "
+                           f"{e['median_abs_error_um']:.1f} | {e['coverage']:.0%} | "
+                           f"{e['share_unbounded']:.0%} | {_fmt(e['median_width_um'])} |")
+    return "\n".join(out) + "\n"
+
+
+def _short(verdict: str) -> str:
+    if verdict.startswith("within"):
+        return "within 2×"
+    if verdict.startswith("not within"):
+        return "**not within 2×**"
+    if verdict.startswith("observed is a lower bound"):
+        return "lower bound, not contradicted"
+    return verdict
