@@ -24,7 +24,9 @@ R = 243 correlated features (Gaussian, 99 % variance kept by PCA).
    ``groups``: the ARL0 each reports (plug-in, and the 10 % quantile and median of the
    round bootstrap) beside the true conditional ARL0 of that trained chart (fresh
    streams of new rounds of the same process, ``Monitor.score``) and the share of
-   24-round null lives (720 samples) with a false alarm.
+   24-round null lives (720 samples) with a false alarm. And, for ``scale="rounds"``,
+   the share of new rounds whose full-window T² exceeds the limit at ``alpha = 0.05``
+   with the F, χ² and KDE limits (60 training sets, 10 new rounds each).
 
 Run: ``.venv/bin/python benchmarks/bench_monitor.py [--quick] [--no-calibration]
 [--rounds-only] [--json OUT]``
@@ -276,17 +278,37 @@ def bench_rounds(quick: bool) -> dict[str, Any]:
     return out
 
 
+def bench_rounds_limits(quick: bool) -> dict[str, Any]:
+    """Per-new-round exceedance of the between-round chart's limits at alpha = 0.05."""
+    n_sets, alpha = (20 if quick else 60), 0.05
+    out: dict[str, Any] = {}
+    for limit in ("f", "chi2", "kde"):
+        hits = total = 0
+        for s in range(n_sets):
+            rng = np.random.default_rng(100 + s)
+            X, ids = _round_stream(rng, 12, 1.0, per=20, d=2)
+            m = Monitor(pca=False, scale="rounds", limit=limit, alpha=alpha, arl=False,
+                        training_check=False).fit(X, groups=ids)
+            Y, _ = _round_stream(rng, 10, 1.0, per=20, d=2)
+            stat = m.score(Y).statistic[np.arange(19, 200, 20)]  # window = one new round
+            hits += int((stat > m.ucl_).sum())
+            total += stat.size
+        out[limit] = {"alpha": alpha, "exceedance": hits / total, "n": total}
+    return out
+
+
 def main(quick: bool = False, calibration: bool = True,
          rounds_only: bool = False) -> dict[str, Any]:
     warnings.simplefilter("ignore", CalibrationWarning)
     warnings.simplefilter("ignore", TrainingDriftWarning)
     if rounds_only:
-        return {"rounds": bench_rounds(quick)}
+        return {"rounds_limits": bench_rounds_limits(quick), "rounds": bench_rounds(quick)}
     repeats = 3 if quick else 7
     out = {"scoring": bench_scoring(repeats), "kde_limit": bench_kde(repeats),
            "arl": bench_arl(quick), "mewma_arl": bench_mewma(quick)}
     if calibration:
         out["calibration"] = bench_calibration(quick)
+        out["rounds_limits"] = bench_rounds_limits(quick)
         out["rounds"] = bench_rounds(quick)
     return out
 
