@@ -60,43 +60,40 @@ class RoundStream:
 
     def __init__(self, data: np.ndarray, ids: np.ndarray, rng: np.random.Generator,
                  prefill: bool = False, effects: bool = False) -> None:
-        self.data = np.asarray(data, dtype=float)
+        data = np.asarray(data, dtype=float)
         ids = np.asarray(ids, dtype=np.int64)
-        self.rounds = [np.flatnonzero(ids == r) for r in range(int(ids.max()) + 1)]
+        order = np.argsort(ids, kind="stable")  # rows grouped by round, order kept
+        self.sizes = np.bincount(ids)
+        self.starts = np.concatenate([[0], np.cumsum(self.sizes)[:-1]])
+        self.flat = data[order]
+        means = np.add.reduceat(self.flat, self.starts, axis=0) / self.sizes[:, None]
+        self.grand = means.mean(axis=0)
+        self.spread = (means - self.grand) / np.sqrt(max(self.sizes.size - 1, 1))
+        self.resid = self.flat - np.repeat(means, self.sizes, axis=0)
         self.rng = rng
         self.pending: dict[int, np.ndarray] = {}
         self.prefill = prefill
         self.effects = effects
-        means = np.stack([self.data[r].mean(axis=0) for r in self.rounds])
-        self.grand = means.mean(axis=0)
-        self.spread = (means - self.grand) / np.sqrt(max(len(self.rounds) - 1, 1))
 
-    def _round(self) -> np.ndarray:
-        i = int(self.rng.integers(len(self.rounds)))
-        x = self.data[self.rounds[i]]
+    def _rounds(self, length: int) -> np.ndarray:
+        """Enough new rounds, laid end to end, for ``length`` samples (a few more)."""
+        count = -(-length // int(self.sizes.min())) if length > 0 else 0
+        pick = self.rng.integers(self.sizes.size, size=count)
+        lens = self.sizes[pick]
+        offsets = np.cumsum(lens) - lens
+        idx = np.repeat(self.starts[pick] - offsets, lens) + np.arange(int(lens.sum()))
         if not self.effects:
-            return x
-        g = self.rng.standard_normal(len(self.rounds))
-        return x - x.mean(axis=0) + self.grand + g @ self.spread
+            return self.flat[idx]
+        new_means = self.grand + self.rng.standard_normal((count, self.sizes.size)) @ self.spread
+        return self.resid[idx] + np.repeat(new_means, lens, axis=0)
 
     def _rows(self, rep: int, length: int) -> np.ndarray:
-        d = self.data.shape[1]
         if self.prefill and rep not in self.pending:
-            self.pending[rep] = np.zeros((0, d))
-            parts: list[np.ndarray] = []
-            n = 0
-            while n < length:
-                parts.insert(0, self._round())
-                n += len(parts[0])
-            tail = np.concatenate(parts) if parts else np.zeros((0, d))
-            return tail[len(tail) - length :]
-        have = self.pending.get(rep, np.zeros((0, d)))
-        parts = [have]
-        n = len(have)
-        while n < length:
-            parts.append(self._round())
-            n += len(parts[-1])
-        rows = np.concatenate(parts)
+            self.pending[rep] = self.flat[:0]
+            rows = self._rounds(length)
+            return rows[len(rows) - length :]
+        have = self.pending.get(rep, self.flat[:0])
+        rows = np.concatenate([have, self._rounds(length - len(have))])
         self.pending[rep] = rows[length:]
         return rows[:length]
 
