@@ -112,7 +112,8 @@ def _one_line_error(capsys):
      r"training has 10 samples but components \+ window = 2\d"),
     (["--train-where", "layer <= 2", "--alpha", "0"], r"alpha must be in \(0, 1\)"),
     (["--train-where", "layer <= 2", "--alpha", "1.5"], r"alpha must be in \(0, 1\)"),
-    (["--train-where", "layer <= 2", "--scale", "n"], r"scale must be one of \('paper', 'subgroup', 'rounds'\)"),
+    (["--train-where", "layer <= 2", "--scale", "n"],
+     r"scale must be one of \('paper', 'subgroup', 'rounds'\)"),
 ])
 def test_train_bad_input_exits_2_with_one_line(table, tmp_path, capsys, args, message):
     assert main(["train", str(table), "--tool", "T1", "-o", str(tmp_path / "m.json"),

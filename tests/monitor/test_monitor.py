@@ -20,7 +20,13 @@ CONFIGS = [
     {"chart": "mewma", "mewma_covariance": "exact", "limit": "chi2"},
     {"chart": "spe", "limit": "jm", "n_components": 3},
     {"rule": "k_of_m", "run_length": 3, "rule_window": 5, "limit": "bootstrap"},
+    {"scale": "rounds", "limit": "f", "n_components": 4},
 ]
+
+
+def _groups(cfg, n=200):
+    """Rounds of 20 for the between-round chart (it needs them), else none."""
+    return np.repeat(np.arange(n // 20), 20) if cfg.get("scale") == "rounds" else None
 
 
 def make_data(seed=0, n_train=200, n_mon=150, r=8, shift_at=80, shift=2.0):
@@ -34,7 +40,7 @@ def make_data(seed=0, n_train=200, n_mon=150, r=8, shift_at=80, shift=2.0):
 @pytest.mark.parametrize("cfg", CONFIGS)
 def test_streaming_update_equals_batch_score_exactly(cfg):
     train, mon = make_data()
-    m = Monitor(arl=False, **cfg).fit(train)
+    m = Monitor(arl=False, **cfg).fit(train, groups=_groups(cfg))
     batch = m.score(mon)
     stream = [m.update(x) for x in mon]
     np.testing.assert_array_equal([p.statistic for p in stream], batch.statistic)
@@ -63,7 +69,8 @@ def test_state_dict_resumes_exactly_through_json(cut):
 @pytest.mark.parametrize("cfg", CONFIGS)
 def test_save_load_scores_identically_without_training_data(tmp_path, cfg):
     train, mon = make_data(2)
-    m = Monitor(arl=False, **cfg).fit(train, feature_names=[f"f{j}" for j in range(8)])
+    m = Monitor(arl=False, **cfg).fit(train, feature_names=[f"f{j}" for j in range(8)],
+                                      groups=_groups(cfg))
     path = m.save(tmp_path / "monitor.json")
     loaded = Monitor.load(path)
     a, b = m.score(mon), loaded.score(mon)
