@@ -180,8 +180,11 @@ def test_train_rounds_chart_names_the_break_in_and_stores_the_extractor(tmp_path
     assert len(mon.arl_report_["arl0_conditional"]["values"]) > 0
     # without groups the monitor uses consecutive blocks; a bad column is one line, exit 2
     assert main(["train", str(path), "--train-where", "layer <= 2", "-o", str(out),
-                 "--group-by", "none", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["group_by"] is None
+                 "--group-by", "none"]) == 0
+    text = capsys.readouterr().out
+    assert "training rounds: 3 (consecutive blocks)" in text  # 120 samples, blocks of 40
+    assert "ARL0 with estimation error (40 round-bootstrap refits): 10 % quantile" in text
+    assert Monitor.load(out).extra_["group_by"] is None
     assert main(["train", str(path), "--train-where", "layer <= 2", "-o", str(out),
                  "--group-by", "cut"]) == 2
     assert "--group-by column(s) cut not in the table" in _one_line_error(capsys)

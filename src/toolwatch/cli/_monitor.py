@@ -63,23 +63,26 @@ def train(
             bound = ">= " if e["n_censored"] else ""
             typer.echo(f"  {key.replace('_', ' ')}: {bound}{e['arl']:.1f} samples "
                        f"(se {e['se']:.1f}, {e['n_censored']}/{e['n_reps']} censored)")
-    typer.echo(f"  training rounds: {mon.n_rounds_} "
-               f"({'by ' + group_by if summary['group_by'] else 'consecutive blocks'})")
-    a0 = summary["arl0"]
-    if a0["q10"] is not None or a0["median"] is not None or mon.arl_report_.get(
-            "arl0_conditional"):
-        c = mon.arl_report_["arl0_conditional"]
+    by = summary["group_by"]
+    how = ("consecutive blocks" if not by else
+           "by layer and round" if by == "auto" else f"by {by}")
+    typer.echo(f"  training rounds: {mon.n_rounds_} ({how})")
+    c = mon.arl_report_.get("arl0_conditional")
+    if c and c.get("values"):
+        cap = float(c["max_len"])
         typer.echo(f"  ARL0 with estimation error ({len(c['values'])} round-bootstrap "
-                   f"refits): 10 % quantile {_arl(mon.arl0_q10_)}, median "
-                   f"{_arl(mon.arl0_median_)}; plug-in {_arl(mon.arl0_plugin_)} samples")
+                   f"refits): 10 % quantile {_arl(mon.arl0_q10_, cap)}, median "
+                   f"{_arl(mon.arl0_median_, cap)}; plug-in {_arl(mon.arl0_plugin_, cap)}"
+                   " samples")
     for text in (drift, rep.get("warning")):
         if text:
             typer.echo(f"warning: {text}", err=True)
 
 
-def _arl(value: float) -> str:
-    return "never (no alarm on any stream of training rounds)" if value == float(
-        "inf") else f"{value:.0f}"
+def _arl(value: float, cap: float) -> str:
+    if value == float("inf"):
+        return "never (no alarm on any stream)"
+    return f">= {value:.0f}" if value >= cap else f"{value:.0f}"
 
 
 @app.command("monitor")
