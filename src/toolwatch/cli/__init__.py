@@ -9,8 +9,10 @@ Every stage is a subcommand working on files. Conventions for all of them:
 
 Command bodies stay short: they parse options, call the stage's Python API and print.
 
-The commands live in one module per group (``_simulate``, ``_data``, ``_study``,
-``_monitor``, ``_service``); importing them registers them on ``app``.
+The commands live in one module per group: ``_simulate`` (simulate), ``_data`` (info,
+identify, nofrf, extract, features-report), ``_monitor`` (train, monitor), ``_wear``
+(wear-train, wear-estimate), ``_study`` (study, demo, report, replicate), ``_service``
+(serve, watch); importing them registers them on ``app``.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Monitoring: PCA, control charts, control limits, run rules, ARL and contributions.
+"""Monitoring: PCA, control charts, control limits, run rules, ARL, contributions and a
+wear estimate.
 
 The chain (Gui et al., Sec. II.C-D): standardise with the training mean and standard
 deviation, project on the principal components (Eq. 11-12), chart the stream, set the
@@ -60,10 +61,20 @@ arl_rounds              -- ARL of a fixed chart on streams of resampled whole ro
 exact_round_arl         -- the same, exactly, by a Markov chain over rounds
 ArlEstimate             -- an ARL with its standard error and censoring
 
+Wear estimate
+-------------
+WearEstimator           -- features -> flank wear VB with a CV+ interval over tool lives
+WearResult              -- an estimated stream: estimate, interval, run counts, alarm
+WearPoint               -- one streamed sample of the estimate
+UnboundedIntervalWarning -- too few training lives for a finite interval
+leave_one_life_out      -- each life estimated by a fit on the others: error, coverage
+LifeOutResult           -- its per-row and per-life results
+
 Figures
 -------
 plot_chart              -- statistic, limit and alarm of a ChartResult
 plot_contributions      -- bar chart or heat map of contributions
+plot_wear               -- estimate, interval band, limit and alarm of a WearResult
 """
 
 from toolwatch.monitor._arl import ArlEstimate, arl_bootstrap, arl_simulate, mewma_arl
@@ -97,6 +108,10 @@ from toolwatch.monitor._results import (
 from toolwatch.monitor._rounds import RoundCovariance, round_covariance
 from toolwatch.monitor._rules import alarm_index, run_counts
 from toolwatch.monitor._trend import mann_kendall, training_check
+from toolwatch.monitor._wear import WearEstimator, WearPoint, WearResult
+from toolwatch.monitor._wear_core import UnboundedIntervalWarning
+from toolwatch.monitor._wear_cv import LifeOutResult, leave_one_life_out
+from toolwatch.monitor._wear_plot import plot_wear
 
 __all__ = [
     "RECOMMENDED_CHART",
@@ -104,11 +119,16 @@ __all__ = [
     "CalibrationWarning",
     "ChartResult",
     "Contributions",
+    "LifeOutResult",
     "Monitor",
     "PcaModel",
     "PointResult",
     "RoundCovariance",
     "TrainingDriftWarning",
+    "UnboundedIntervalWarning",
+    "WearEstimator",
+    "WearPoint",
+    "WearResult",
     "alarm_index",
     "arl_bootstrap",
     "arl_rounds",
@@ -122,6 +142,7 @@ __all__ = [
     "jackson_mudholkar_limit",
     "kde_bandwidth",
     "kde_limit",
+    "leave_one_life_out",
     "load_monitor",
     "mann_kendall",
     "mewma",
@@ -130,6 +151,7 @@ __all__ = [
     "pca",
     "plot_chart",
     "plot_contributions",
+    "plot_wear",
     "round_covariance",
     "run_counts",
     "save_monitor",
