@@ -78,7 +78,8 @@ def test_quick_replication_holds_every_measure(replicated):
     outcomes = pd.read_parquet(out / "outcomes.parquet")
     assert len(outcomes) == len(lives) * len(SETS) * len(charts)
     tables = replication_markdown(doc)
-    assert tables.count("| nofrf_life | paper |") == 1 + len(NULL_WEAR_UM)
+    # one row in the wear table, one per null VB, one in the grid table (scale "paper")
+    assert tables.count("| nofrf_life | paper |") == 1 + len(NULL_WEAR_UM) + 1
 
 
 @pytest.mark.slow
