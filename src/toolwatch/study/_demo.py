@@ -290,16 +290,19 @@ def _mean_lead(alarms: pd.DataFrame, compare_paper: bool) -> list[str]:
         missed = int(sel["alarm_round"].isin(["", None]).sum())
         if lead.empty:
             continue
-        text = (f"{name[0].upper()}{name[1:]} alarms came on average {lead.mean():.1f} round cuts "
-                f"before VB reached the threshold ({len(lead)} tools")
+        mean = float(lead.mean())
+        when = "before" if mean >= 0 else "after"
+        text = (f"{name[0].upper()}{name[1:]} alarms came on average {abs(mean):.1f} round "
+                f"cuts {when} VB reached the threshold ({len(lead)} tools")
         text += f"; {missed} tool(s) without an alarm)" if missed else ")"
         if compare_paper:
             text += f"; in the paper's Table II, {paper[chart]:.1f} before"
-            if chart == "nofrf" and lead.mean() > paper[chart] + 1:
+            if chart == "nofrf" and mean > paper[chart] + 1:
                 text += (": on this data the NOFRF features did worse than the paper "
                          "reports, alarming far earlier than the wear warranted")
-            elif chart == "nofrf" and lead.mean() < paper[chart] - 1:
-                text += ": on this data the NOFRF alarms came later than the paper's"
+            elif chart == "nofrf" and mean < paper[chart] - 1:
+                text += (": on this data the NOFRF alarms came later than the paper's"
+                         + (", after the wear had passed the threshold" if mean < 0 else ""))
         lines.append(text + ".")
     return lines
 
