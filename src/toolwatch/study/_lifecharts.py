@@ -124,6 +124,18 @@ def reported_arl0(monitor: Any) -> dict[str, Any]:
             "arl0_conditional": float(q10)}
 
 
+def _no_training_check() -> dict[str, Any]:
+    """``training_check=False`` where the monitor has that option (the grid's fits: the
+    trend test changes neither statistic nor limit, and was 90 % of the grid's time)."""
+    from toolwatch.monitor import Monitor
+
+    return ({"training_check": False}
+            if "training_check" in inspect.signature(Monitor).parameters else {})
+
+
+_NO_TRAINING_CHECK = _no_training_check()
+
+
 def _fit(monitor: Any, x: np.ndarray, rounds: np.ndarray) -> Any:
     """Fit with the training rounds as ``groups`` where the monitor takes them."""
     if "groups" in inspect.signature(monitor.fit).parameters:
@@ -194,7 +206,7 @@ def _grid_rows(job: ChartJob, features: str, use_pca: bool,
         x_train, train_rounds, x_mon, mon_pos = stream.split(TRAIN_LAYERS[train_where])
         cfg = {**base, "window": window, "scale": scale, "pca": share, "train": train_where}
         params = {"chart": "t2", "pca": use_pca, "window": window, "scale": scale,
-                  "limit": "kde", "alpha": 0.001, "arl": False}
+                  "limit": "kde", "alpha": 0.001, "arl": False, **_NO_TRAINING_CHECK}
         if share is not None:
             params["n_components"] = share
         with warnings.catch_warnings():
