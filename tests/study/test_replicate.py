@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 from pathlib import Path
 
 import pandas as pd
@@ -27,12 +26,21 @@ SETS = {"nofrf", "nofrf_life", "stats", "harmonics", "rms"}
 
 
 @pytest.fixture(scope="module")
-def replicated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, str]:
+def replicated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, dict]:
+    """Seed 0 first (no grid), one of its lives then left unfinished (as if the run had
+    been killed during it), then ``toolwatch replicate --seeds 2 --quick`` in the same
+    folder: the other seed-0 lives must be reused, the lost one and seed 1 computed."""
     out = tmp_path_factory.mktemp("replication")
+    replicate(seeds=1, quick=True, out_dir=out, grid=False)
+    lost = plan_lives(1, 2)[-1].name
+    before = {p.parent.name: p.stat().st_mtime_ns for p in (out / "lives").glob("*/nofrf.parquet")}
+    kept = pd.read_parquet(out / "lives" / lost / "stats.parquet")
+    (out / "lives" / lost / "done.json").unlink()
     code = main(["replicate", "--seeds", "2", "--quick", "--workers", "2", "-o", str(out),
                  "--json"])
     assert code == 0
-    return out, json.loads((out / "replication.json").read_text()), ""
+    first = {"lost": lost, "mtimes": before, "stats": kept}
+    return out, json.loads((out / "replication.json").read_text()), first
 
 
 @pytest.mark.slow
@@ -96,24 +104,17 @@ def test_outcomes_agree_with_the_life_tables(replicated):
 
 
 @pytest.mark.slow
-def test_interrupted_replication_resumes(replicated, tmp_path):
-    out, _, _ = replicated
-    # a copy of the results with one life unfinished (as if killed while it ran)
-    copy = tmp_path / "again"
-    shutil.copytree(out, copy)
-    lost = plan_lives(2, 2)[-1].name
-    (copy / "lives" / lost / "done.json").unlink()
-    before = {p.parent.name: p.stat().st_mtime_ns
-              for p in (copy / "lives").glob("*/nofrf.parquet")}
-    kept = pd.read_parquet(out / "lives" / lost / "stats.parquet")
-    doc = replicate(seeds=2, quick=True, out_dir=copy, grid=False)
+def test_interrupted_replication_resumes(replicated):
+    out, doc, first = replicated
+    lost = first["lost"]
     reused = {life["life"]: life["reused"] for life in doc["lives"]}
-    assert not reused[lost] and sum(reused.values()) == len(reused) - 1
-    for path in (copy / "lives").glob("*/nofrf.parquet"):
-        if path.parent.name != lost:
-            assert path.stat().st_mtime_ns == before[path.parent.name]  # not recomputed
-    redone = pd.read_parquet(copy / "lives" / lost / "stats.parquet")
-    pd.testing.assert_frame_equal(redone, kept)  # same seed, same numbers
+    seed0 = {life.name for life in plan_lives(1, 2)}
+    assert {name for name, r in reused.items() if r} == seed0 - {lost}
+    for name, mtime in first["mtimes"].items():
+        now = (out / "lives" / name / "nofrf.parquet").stat().st_mtime_ns
+        assert (now == mtime) == (name != lost)  # only the lost life was recomputed
+    redone = pd.read_parquet(out / "lives" / lost / "stats.parquet")
+    pd.testing.assert_frame_equal(redone, first["stats"])  # same seed, same numbers
 
 
 @pytest.mark.parametrize("args, message", [
