@@ -192,3 +192,32 @@ def test_grid_summary_hand_built():
     assert got["share_in_window"] == pytest.approx(1 / 3)
     assert got["share_never"] == pytest.approx(1 / 3)
     assert got["share_null_false_alarm"] == 1.0 and got["refused"] == 0
+
+
+def test_reported_arl0_reads_what_the_monitor_reported():
+    from types import SimpleNamespace
+
+    from toolwatch.study._lifecharts import reported_arl0
+
+    report = {"arl0_bootstrap": {"arl": 900.0, "n_censored": 0},
+              "arl0_conditional": {"q10": 120.0, "plugin": {"arl": 800.0, "n_censored": 3}}}
+    got = reported_arl0(SimpleNamespace(arl_report_=report, arl0_plugin_=800.0,
+                                        arl0_q10_=120.0))
+    assert got == {"arl0_plugin": 800.0, "arl0_plugin_censored": True,
+                   "arl0_conditional": 120.0}
+    # a monitor without the conditional ARL0: the block bootstrap, conditional NaN
+    old = reported_arl0(SimpleNamespace(arl_report_={"arl0_bootstrap": {"arl": 900.0,
+                                                                        "n_censored": 0}}))
+    assert old["arl0_plugin"] == 900.0 and not old["arl0_plugin_censored"]
+    assert math.isnan(old["arl0_conditional"])
+
+
+def test_a_life_without_a_structure_rejects_every_snapshot_with_the_reason():
+    from toolwatch.features import NofrfExtractor
+    from toolwatch.study._lives import Life, _fit_life_structure
+
+    fitted, info = _fit_life_structure(NofrfExtractor(structure="life"), [], Life(0, 1))
+    assert "no training segments" in info["error"]
+    assert len(fitted.names) == 243
+    with pytest.raises(Exception, match="no model structure for this life"):
+        fitted.extract(np.zeros(10), np.zeros(10), 2560.0)
