@@ -180,7 +180,7 @@ class WearEstimator(BaseEstimator):
     for hierarchical data of Dunn et al. [2]_, with the remaining ``1/(K+1)`` at ``±∞``.
     For exchangeable rows Barber et al. prove CV+ covers at least ``1 - 2α`` less a term
     of the order of one over the fold size (about ``1 - α`` in practice);
-    ``tests/monitor/test_wear.py`` measures it on synthetic lives.
+    ``tests/monitor/test_wear_estimate.py`` measures it on synthetic lives.
 
     References
     ----------
