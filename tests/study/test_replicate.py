@@ -166,3 +166,24 @@ def test_demo_passes_the_wear_variant_to_the_simulator(tmp_path, monkeypatch, op
     assert seen["constant_wear_um"] == options.get("constant_wear_um")
     assert seen["freeze_wear_after"] == options.get("freeze_wear_after")
     assert seen["out_dir"] == tmp_path / "cache" / folder  # the default cache is kept
+
+
+def test_in_memory_snapshots_equal_the_files_the_study_reads(tmp_path):
+    """The replication's route (simulate_round in memory, cut by its layout) and the
+    study's (TDMS files, read and cut by toolwatch.io) give the same snapshots."""
+    import numpy as np
+
+    from toolwatch.io import read
+    from toolwatch.simulate import MillingConfig, simulate_experiment, simulate_round
+    from toolwatch.study._lives import snapshots
+
+    simulate_experiment(tmp_path, tools=1, layers=1, rounds=1, snapshots=3, quick=True)
+    config = MillingConfig().replace(snapshot_s=0.25)
+    u, y, fs, meta = simulate_round(config, 1, 1, 1, snapshots=3)
+    mine = snapshots(u, y, fs, meta)
+    with read(tmp_path / "T1_L1_R1.tdms", channels=("spindle", "base")) as rec:
+        theirs = list(rec.segments(length=0.25, every=0.25))
+    assert len(mine) == len(theirs) == 3
+    for (us, ys), seg in zip(mine, theirs, strict=True):
+        np.testing.assert_allclose(us, seg.u, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ys, seg.y, rtol=0, atol=1e-12)

@@ -167,11 +167,9 @@ def run_life(job: LifeJob) -> dict[str, Any]:
                                                 snapshots=job.snapshots)
                 t1 = time.perf_counter()
                 t_sim += t1 - t0
-                n = int(round(float(meta["snapshot_length_s"]) * fs))
-                starts = [int(s) for s in meta["snapshot_starts"]]
-                vb = [float(v) for v in meta.get("snapshot_vb_um", [meta["vb_um"]] * len(starts))]
-                for k, start in enumerate(starts):
-                    us, ys = u[start:start + n], y[start:start + n]
+                vb = [float(v) for v in meta.get("snapshot_vb_um",
+                                                 [meta["vb_um"]] * len(meta["snapshot_starts"]))]
+                for k, (us, ys) in enumerate(snapshots(u, y, fs, meta)):
                     if pending and layer <= TRAIN_LAYERS:
                         training.append((us, ys, fs))
                     for name, extractor in active.items():
@@ -201,6 +199,17 @@ def run_life(job: LifeJob) -> dict[str, Any]:
            "structures": structures}
     _write_text(folder / "done.json", json.dumps(doc, indent=2))
     return doc
+
+
+def snapshots(u: np.ndarray, y: np.ndarray, fs: float,
+              meta: Mapping[str, Any]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The snapshots of one simulated round cut, as ``simulate_round`` laid them out.
+
+    Snapshot ``k`` starts at ``meta["snapshot_starts"][k]`` and lasts
+    ``meta["snapshot_length_s"]`` (views, no copies).
+    """
+    n = int(round(float(meta["snapshot_length_s"]) * fs))
+    return [(u[s:s + n], y[s:s + n]) for s in (int(v) for v in meta["snapshot_starts"])]
 
 
 def _per_life(extractor: Any) -> bool:
