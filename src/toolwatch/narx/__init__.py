@@ -37,6 +37,7 @@ LambdaSearch -- chosen λ, parameters, objective, margin
 BatchItem    -- one segment of identify_batch
 """
 
+from toolwatch.narx._batch import BatchItem, identify_batch
 from toolwatch.narx._dictionary import (
     build_dictionary,
     candidate_terms,
@@ -46,10 +47,8 @@ from toolwatch.narx._dictionary import (
     n_candidates,
 )
 from toolwatch.narx._estimate import (
-    BatchItem,
     LambdaSearch,
     identify,
-    identify_batch,
     ridge,
     search_lambda,
 )

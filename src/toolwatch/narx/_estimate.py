@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -14,7 +14,7 @@ import numpy as np
 from scipy import linalg, optimize
 
 from toolwatch._checks import check_signal_pair
-from toolwatch._errors import DataError, ModelError, ToolwatchError
+from toolwatch._errors import DataError, ModelError
 from toolwatch.narx._dictionary import (
     DEFAULT_MAX_BYTES,
     _check_orders,
@@ -24,7 +24,7 @@ from toolwatch.narx._dictionary import (
 from toolwatch.narx._frols import _frols_signals, qr_project
 from toolwatch.narx._model import NarxModel, Term, _lag_matrix
 
-__all__ = ["BatchItem", "LambdaSearch", "identify", "identify_batch", "ridge", "search_lambda"]
+__all__ = ["LambdaSearch", "identify", "ridge", "search_lambda"]
 
 logger = logging.getLogger(__name__)
 
@@ -487,14 +487,7 @@ def identify(
     fs = float(fs)
     if not (math.isfinite(fs) and fs > 0):
         raise ModelError(f"fs must be a positive sampling rate in Hz, got {fs}")
-    if not 0.0 <= validation < 1.0:
-        raise ModelError(f"validation must be a share in [0, 1), got {validation}")
-    if isinstance(lam, str) and lam != "auto":
-        raise ModelError(f"lam must be 'auto' or a number >= 0, got {lam!r}")
-    if not isinstance(lam, str) and not (math.isfinite(float(lam)) and float(lam) >= 0):
-        raise ModelError(f"lam must be 'auto' or a number >= 0, got {lam!r}")
-    if lam == "auto" and validation == 0.0:
-        raise ModelError("lam='auto' needs held-out samples; set validation > 0 or give lam")
+    _check_fit_options(validation, lam)
     if isinstance(max_terms, bool) or not isinstance(max_terms, (int, np.integer)) \
             or max_terms < 1:
         raise ModelError(f"max_terms must be a whole number >= 1, got {max_terms!r}")
@@ -524,61 +517,56 @@ def identify(
                                  "err_tol": err_tol, "esr": sel.esr}
     extra: dict[str, Any] = {"selection": selection}
     u_val, y_val = ua[n_est - lag:], ya[n_est - lag:]
-    if lam == "auto":
-        found = _search(_Svd(sel.r, sel.qty), terms, u_val, y_val, fs=fs, bounds=lam_bounds,
-                        min_margin=min_margin, skip=lag, seed=seed)
-        lam_value, coef = found.lam, found.coef
-        extra["lambda_search"] = found.as_dict() | {"relative_bounds": list(lam_bounds),
-                                                    "min_margin": min_margin, "seed": seed}
-    else:
-        lam_value = float(lam)
-        coef = sel.coef if lam_value == 0.0 else _Svd(sel.r, sel.qty).solve(lam_value)
+    lam_value, coef = _coefficients(_Svd(sel.r, sel.qty), terms, u_val, y_val, fs, lam,
+                                    lam_bounds, min_margin, lag, seed, extra,
+                                    least_squares=sel.coef)
     model = NarxModel(terms=terms, coef=coef, fs=fs, err=sel.err, lam=lam_value, ny=int(ny),
                       nu=int(nu), degree=int(degree), extra=extra)
-    fit: dict[str, Any] = {"n_estimation": n_est, "n_validation": n_val,
-                           "nmse_one_step_estimation": _nmse(target, W @ coef)}
-    if n_val:
-        pred = model.predict(u_val, y_val)[lag:]
-        sim = model.simulate(u_val, y0=y_val[:lag])[lag:]
-        fit["nmse_one_step_validation"] = _nmse(y_val[lag:], pred)
-        fit["nmse_free_run_validation"] = _nmse(y_val[lag:], sim)
-    extra["fit"] = fit
+    extra["fit"] = _fit_report(model, target, W, u_val, y_val, lag, n_est, n_val)
     logger.debug("identified a %d-term NARX model in %.1f ms", len(terms),
                  1e3 * (time.perf_counter() - t0))
     return model
 
 
-@dataclass(frozen=True)
-class BatchItem:
-    """One segment of :func:`identify_batch`: the model, or why there is none."""
+def _check_fit_options(validation: float, lam: str | float) -> None:
+    """Refuse a held-out share outside [0, 1) and a λ that is neither 'auto' nor >= 0."""
+    if not 0.0 <= validation < 1.0:
+        raise ModelError(f"validation must be a share in [0, 1), got {validation}")
+    if isinstance(lam, str) and lam != "auto":
+        raise ModelError(f"lam must be 'auto' or a number >= 0, got {lam!r}")
+    if not isinstance(lam, str) and not (math.isfinite(float(lam)) and float(lam) >= 0):
+        raise ModelError(f"lam must be 'auto' or a number >= 0, got {lam!r}")
+    if lam == "auto" and validation == 0.0:
+        raise ModelError("lam='auto' needs held-out samples; set validation > 0 or give lam")
 
-    index: int
-    model: NarxModel | None
-    reason: str | None
+
+def _coefficients(svd: _Svd, terms: Sequence[Term], u_val: np.ndarray, y_val: np.ndarray,
+                  fs: float, lam: str | float, lam_bounds: tuple[float, float],
+                  min_margin: float, lag: int, seed: int, extra: dict[str, Any],
+                  least_squares: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+    """λ and the ridge coefficients: searched (``lam="auto"``, recorded in ``extra``) or
+    given; ``least_squares`` is returned as is for ``lam == 0`` when already known."""
+    if lam == "auto":
+        found = _search(svd, terms, u_val, y_val, fs=fs, bounds=lam_bounds,
+                        min_margin=min_margin, skip=lag, seed=seed)
+        extra["lambda_search"] = found.as_dict() | {"relative_bounds": list(lam_bounds),
+                                                    "min_margin": min_margin, "seed": seed}
+        return found.lam, found.coef
+    lam_value = float(lam)
+    if lam_value == 0.0 and least_squares is not None:
+        return lam_value, least_squares
+    return lam_value, svd.solve(lam_value)
 
 
-def identify_batch(pairs: Iterable[tuple[np.ndarray, np.ndarray]],
-                   **kwargs: Any) -> list[BatchItem]:
-    """Identify one model per ``(u, y)`` segment; a failed segment is kept with its reason.
-
-    Parameters
-    ----------
-    pairs : iterable of (u, y)
-        The segments.
-    **kwargs
-        Passed to :func:`identify`.
-
-    Returns
-    -------
-    list of BatchItem
-        In input order; ``model`` is ``None`` and ``reason`` the one-line message for a
-        segment that could not be identified (bad data, no stable λ, ...).
-    """
-    out = []
-    for i, (u, y) in enumerate(pairs):
-        try:
-            out.append(BatchItem(i, identify(u, y, **kwargs), None))
-        except ToolwatchError as exc:
-            logger.info("segment %d: %s", i, exc)
-            out.append(BatchItem(i, None, str(exc)))
-    return out
+def _fit_report(model: NarxModel, target: np.ndarray, W: np.ndarray, u_val: np.ndarray,
+                y_val: np.ndarray, lag: int, n_est: int, n_val: int) -> dict[str, Any]:
+    """The ``extra["fit"]`` figures: one-step NMSE on the fitted samples, one-step and
+    free-run NMSE on the held-out ones."""
+    fit: dict[str, Any] = {"n_estimation": n_est, "n_validation": n_val,
+                           "nmse_one_step_estimation": _nmse(target, W @ model.coef)}
+    if n_val:
+        pred = model.predict(u_val, y_val)[lag:]
+        sim = model.simulate(u_val, y0=y_val[:lag])[lag:]
+        fit["nmse_one_step_validation"] = _nmse(y_val[lag:], pred)
+        fit["nmse_free_run_validation"] = _nmse(y_val[lag:], sim)
+    return fit

@@ -31,7 +31,13 @@ from toolwatch.narx._dictionary import (
     n_candidates,
     product_sums_plannable,
 )
-from toolwatch.narx._estimate import LAM_BOUNDS, _nmse, _search, _Svd
+from toolwatch.narx._estimate import (
+    LAM_BOUNDS,
+    _check_fit_options,
+    _coefficients,
+    _fit_report,
+    _Svd,
+)
 from toolwatch.narx._frols import _check_gram_size, _check_options, _frols_gram, qr_project
 from toolwatch.narx._model import NarxModel, Term
 
@@ -333,14 +339,7 @@ def fit_structure(
     """
     if not isinstance(structure, ModelStructure):
         raise DataError(f"structure must be a ModelStructure, got {type(structure).__name__}")
-    if not 0.0 <= validation < 1.0:
-        raise ModelError(f"validation must be a share in [0, 1), got {validation}")
-    if isinstance(lam, str) and lam != "auto":
-        raise ModelError(f"lam must be 'auto' or a number >= 0, got {lam!r}")
-    if not isinstance(lam, str) and not (math.isfinite(float(lam)) and float(lam) >= 0):
-        raise ModelError(f"lam must be 'auto' or a number >= 0, got {lam!r}")
-    if lam == "auto" and validation == 0.0:
-        raise ModelError("lam='auto' needs held-out samples; set validation > 0 or give lam")
+    _check_fit_options(validation, lam)
     s = structure
     lag = max(s.ny, s.nu)
     ua, ya = check_signal_pair(u, y, min_samples=2)
@@ -363,23 +362,9 @@ def fit_structure(
     svd = _Svd(r, qty)
     extra: dict[str, Any] = {"structure": "fixed"}
     u_val, y_val = ua[n_est - lag:], ya[n_est - lag:]
-    if lam == "auto":
-        found = _search(svd, terms, u_val, y_val, fs=s.fs, bounds=lam_bounds,
-                        min_margin=min_margin, skip=lag, seed=seed)
-        lam_value, coef = found.lam, found.coef
-        extra["lambda_search"] = found.as_dict() | {"relative_bounds": list(lam_bounds),
-                                                    "min_margin": min_margin, "seed": seed}
-    else:
-        lam_value = float(lam)
-        coef = svd.solve(lam_value)
+    lam_value, coef = _coefficients(svd, terms, u_val, y_val, s.fs, lam, lam_bounds,
+                                    min_margin, lag, seed, extra)
     model = NarxModel(terms=list(terms), coef=coef, fs=s.fs, err=err, lam=lam_value,
                       ny=s.ny, nu=s.nu, degree=s.degree, extra=extra)
-    fit: dict[str, Any] = {"n_estimation": n_est, "n_validation": n_val,
-                           "nmse_one_step_estimation": _nmse(target, W @ coef)}
-    if n_val:
-        pred = model.predict(u_val, y_val)[lag:]
-        sim = model.simulate(u_val, y0=y_val[:lag])[lag:]
-        fit["nmse_one_step_validation"] = _nmse(y_val[lag:], pred)
-        fit["nmse_free_run_validation"] = _nmse(y_val[lag:], sim)
-    extra["fit"] = fit
+    extra["fit"] = _fit_report(model, target, W, u_val, y_val, lag, n_est, n_val)
     return model
