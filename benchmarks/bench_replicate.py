@@ -33,19 +33,13 @@ from typing import Any
 
 
 def _cpu() -> tuple[float, float]:
-    """CPU seconds (user + system) of this process and of its live worker processes."""
-    import psutil
+    """CPU seconds of this process and of its live workers (``_procs.cpu_seconds``)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    if here not in sys.path:
+        sys.path.insert(0, here)
+    from _procs import cpu_seconds
 
-    me = psutil.Process()
-    mine = me.cpu_times()
-    workers = 0.0
-    for child in me.children(recursive=True):
-        try:
-            t = child.cpu_times()
-        except psutil.NoSuchProcess:
-            continue
-        workers += t.user + t.system
-    return mine.user + mine.system, workers
+    return cpu_seconds()
 
 
 def main(quick: bool = False, seeds: int = 10, tools: int | None = None, workers: int = 2,
