@@ -11,8 +11,8 @@ Command bodies stay short: they parse options, call the stage's Python API and p
 
 The commands live in one module per group: ``_simulate`` (simulate), ``_data`` (info,
 identify, nofrf, extract, features-report), ``_monitor`` (train, monitor), ``_wear``
-(wear-train, wear-estimate), ``_study`` (study, demo, report, replicate), ``_service``
-(serve, watch); importing them registers them on ``app``.
+(wear-train, wear-estimate), ``_study`` (study, demo, report, replicate), ``_serve``
+(serve), ``_service`` (watch); importing them registers them on ``app``.
 """
 
 from __future__ import annotations
@@ -22,7 +22,15 @@ import sys
 from typer.exceptions import Abort, Exit, TyperException
 
 from toolwatch._errors import ToolwatchError
-from toolwatch.cli import _data, _monitor, _service, _simulate, _study, _wear  # noqa: F401 - commands
+from toolwatch.cli import (  # noqa: F401 - importing a module registers its commands
+    _data,
+    _monitor,
+    _serve,
+    _service,
+    _simulate,
+    _study,
+    _wear,
+)
 from toolwatch.cli._common import app, err_console
 
 __all__ = ["app", "main"]

@@ -17,16 +17,18 @@ from dataclasses import dataclass, field
 from importlib import resources
 from typing import Annotated, Any
 
-from fastapi import Depends, FastAPI, File, Form, Header, Query, Request, UploadFile
+from fastapi import FastAPI, File, Form, Query, Request, UploadFile
 from fastapi.responses import JSONResponse, RedirectResponse, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
 from toolwatch._errors import DataError, FileFormatError, ToolwatchError
 from toolwatch.parallel import Executor
-from toolwatch.service._auth import AuthError, ScopeError, check_name, require_scope
+from toolwatch.service._auth import AuthError, ScopeError, check_name
+from toolwatch.service._deps import Writer
 from toolwatch.service._engine import MonitoringEngine
 from toolwatch.service._notify import EventFeed, EventHub, MqttNotifier, WebhookNotifier
+from toolwatch.service._operator import operator_router
 from toolwatch.service._results import Conflict, NotFound
 from toolwatch.service._storage import Storage
 from toolwatch.service._upload import (
@@ -337,25 +339,12 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
         return StreamingResponse(stream(), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-cache"})
 
+    app.include_router(operator_router())
     static = resources.files("toolwatch.service") / "static"
     app.mount("/dashboard", StaticFiles(directory=str(static), html=True), name="dashboard")
     return app
 
 
-def _writer(request: Request, machine: str,
-            authorization: Annotated[str | None, Header()] = None) -> str:
-    """The machine of a write request, once its bearer token is checked."""
-    engine: MonitoringEngine = request.app.state.engine
-    token = None
-    if authorization:
-        scheme, _, value = authorization.partition(" ")
-        token = value.strip() if scheme.lower() == "bearer" else None
-    if require_scope(engine.storage, token, machine) is None:
-        raise NotFound(f"unknown machine {machine!r}; issue a token for it first")
-    return machine
-
-
-Writer = Annotated[str, Depends(_writer)]
 
 
 def _check_time(value: float | None) -> None:
