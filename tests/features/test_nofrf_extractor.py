@@ -96,7 +96,8 @@ def test_from_config_builds_every_kind_and_explains_bad_configs():
         from_config({"kind": "wavelet"})
     with pytest.raises(DataError, match="a dict with a 'kind' key"):
         from_config({"orders": 3})
-    with pytest.raises(DataError, match=r"unknown NOFRF extractor option\(s\) \['order'\]"):
+    with pytest.raises(DataError, match=r"unknown NOFRF extractor option 'order'; did you "
+                                        r"mean 'orders'\?"):
         from_config({"kind": "nofrf", "order": 3})
     with pytest.raises(DataError, match="do not set 'fs' in identify"):
         NofrfExtractor(identify={"fs": 100.0})

@@ -7,7 +7,7 @@ import logging
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -46,9 +46,63 @@ def _root(
     _state["debug"] = debug
 
 
+#: Top-level key of a ``--json`` document listing the values printed as null because
+#: they were NaN or infinite (strict JSON has neither).
+NONFINITE_KEY = "nonfinite_as_null"
+_MAX_PATHS = 50
+
+
 def emit_json(obj: Any) -> None:
-    """Print ``obj`` as one JSON document on stdout (NumPy scalars and arrays allowed)."""
-    typer.echo(json.dumps(obj, indent=2, default=_json_default))
+    """Print ``obj`` as one strict JSON document on stdout (NumPy scalars and arrays allowed).
+
+    NaN and infinite numbers become ``null``; a dict document then also gets
+    :data:`NONFINITE_KEY`, the paths of those values (e.g. ``"channels[0].rms"``).
+    """
+    typer.echo(json_text(obj, indent=2))
+
+
+def json_text(obj: Any, indent: int | None = None) -> str:
+    """``obj`` as strict JSON text (see :func:`emit_json`); ``indent=None``: one line."""
+    clean, paths = strict_json(obj)
+    if paths and isinstance(clean, dict):
+        shown = paths[:_MAX_PATHS]
+        if len(paths) > _MAX_PATHS:
+            shown.append(f"... ({len(paths)} in all)")
+        clean[NONFINITE_KEY] = shown
+    return json.dumps(clean, indent=indent, allow_nan=False)
+
+
+def strict_json(obj: Any, path: str = "") -> tuple[Any, list[str]]:
+    """JSON types only, NaN/inf as None: ``(value, paths of the values made None)``."""
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    elif isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return (obj, []) if math.isfinite(obj) else (None, [path or "."])
+    if obj is None or isinstance(obj, bool | int | str):
+        return obj, []
+    if isinstance(obj, Path):
+        return str(obj), []
+    if isinstance(obj, dict):
+        out: dict[str, Any] = {}
+        found: list[str] = []
+        for key, value in obj.items():
+            out[str(key)], sub = strict_json(value, f"{path}.{key}" if path else str(key))
+            found += sub
+        return out, found
+    if isinstance(obj, list | tuple):
+        items, found = [], []
+        for i, value in enumerate(obj):
+            item, sub = strict_json(value, f"{path}[{i}]")
+            items.append(item)
+            found += sub
+        return items, found
+    return strict_json(_json_default(obj), path)
 
 
 @contextmanager
@@ -86,3 +140,58 @@ def _json_default(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     raise TypeError(f"cannot serialise {type(obj).__name__} to JSON")
+
+
+# ---------------------------------------------------------------------- extractor flags
+# The flags of toolwatch.extract.ExtractConfig, shared by every command that extracts or
+# identifies (extract, identify, nofrf, watch, study). Each flag's default None means
+# "not given": config_from_cli(config, **flags) then keeps the --config file's value or
+# the default. docs/extract.md is the schema of the same keys.
+ConfigOpt = Annotated[Path | None, typer.Option(
+    "--config", help="Extractor configuration, a TOML file of the keys of docs/extract.md; "
+                     "flags given override its keys.")]
+FeaturesOpt = Annotated[str | None, typer.Option(
+    "--features", help="nofrf (NOFRF features) or stats (8 signal statistics) [nofrf].")]
+BandOpt = Annotated[tuple[float, float] | None, typer.Option(
+    "--band", help="NOFRF excitation band F1 F2 in Hz [167 177].")]
+OrdersOpt = Annotated[int | None, typer.Option("--orders", help="Highest NOFRF order [3].")]
+ModelRateOpt = Annotated[float | None, typer.Option(
+    "--model-rate", help="Model rate in Hz after decimation [the largest standard rate "
+                         "<= the recording's: 2560, 2048, 2000, 1280, 1024, 1000, ...].")]
+AmplitudeOpt = Annotated[str | None, typer.Option(
+    "--amplitude", help="Excitation amplitude of the convergence check: operating (the "
+                        "input's in-band level), paper (3/(2π)) or a number > 0 "
+                        "[operating].")]
+AmplitudeFractionOpt = Annotated[float | None, typer.Option(
+    "--amplitude-fraction", help="Fraction of the operating level [1].")]
+LagsOpt = Annotated[tuple[int, int] | None, typer.Option(
+    "--lags", help="NARX maximum lags NY NU [4 4].")]
+DegreeOpt = Annotated[int | None, typer.Option(
+    "--degree", help="NARX polynomial degree [3].")]
+TermsOpt = Annotated[int | None, typer.Option(
+    "--terms", help="Most NARX terms FROLS selects [20].")]
+StructureOpt = Annotated[str | None, typer.Option(
+    "--structure", help="segment: terms selected per snapshot (paper); life: one term set "
+                        "per tool life [segment].")]
+LogOpt = Annotated[bool | None, typer.Option(
+    "--log/--no-log", help="Features log10|G_n| instead of |G_n| [no-log].")]
+ScalingOpt = Annotated[str | None, typer.Option(
+    "--scaling", help="Channel units: none (as recorded), metadata (divide by the file's "
+                      "sensitivity_mV_per_g: g) or SU,SY (divide input and output by "
+                      "these) [none].")]
+ResolutionOpt = Annotated[float | None, typer.Option(
+    "--resolution", help="NOFRF bin spacing in Hz [0.25].")]
+DurationOpt = Annotated[float | None, typer.Option(
+    "--duration", help="Time span T of the Eq. 17 excitation in s [2].")]
+StatsChannelOpt = Annotated[str | None, typer.Option(
+    "--stats-channel", help="Channel of the signal statistics: output or input [output].")]
+LengthOpt = Annotated[float | None, typer.Option(
+    "--length", help="Snapshot length in seconds [1].")]
+EveryOpt = Annotated[float | None, typer.Option(
+    "--every", help="Seconds between snapshot starts [5].")]
+InputOpt = Annotated[str | None, typer.Option(
+    "--input", help="Input (spindle) channel [the file's input role].")]
+OutputOpt = Annotated[str | None, typer.Option(
+    "--output", help="Output (base) channel [the file's output role].")]
+FsOpt = Annotated[float | None, typer.Option(
+    "--fs", help="Sampling rate in Hz, if the files do not store it.")]

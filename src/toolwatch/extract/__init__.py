@@ -25,11 +25,31 @@ warning_summary    -- one line per warning category of a table's ``warnings`` co
 make_extractor     -- the extractor of a feature-set name ("nofrf", "stats")
 make_executor      -- local processes, a Dask scheduler or a local Dask cluster
 channel_properties -- the two channels' file properties and units, as extractors take them
+
+Configuration
+-------------
+ExtractConfig          -- every choice of an extraction; the same from flags, TOML and Python
+config_from_cli        -- a command's configuration: its --config file, then its flags
+load_config            -- an ExtractConfig from a TOML file (docs/extract.md)
+extractor_from_mapping -- an extractor from a dict of ExtractConfig keys or a stored config
+model_rate_for         -- the default model rate of a recording's sampling rate
+recording_rates        -- the sampling rate of each recording (opened, not read)
 """
 
 from toolwatch.extract._batch import extract_features, make_executor, make_extractor
+from toolwatch.extract._config import (
+    STANDARD_MODEL_RATES,
+    ExtractConfig,
+    config_from_cli,
+    extractor_from_mapping,
+    load_config,
+    model_rate_for,
+    recording_rates,
+)
 from toolwatch.extract._summary import ExtractionSummary, warning_summary
 from toolwatch.extract._worker import channel_properties
 
 __all__ = ["ExtractionSummary", "channel_properties", "extract_features", "make_executor",
            "make_extractor", "warning_summary"]
+__all__ += ["STANDARD_MODEL_RATES", "ExtractConfig", "config_from_cli", "extractor_from_mapping",
+            "load_config", "model_rate_for", "recording_rates"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable, Mapping
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -46,3 +48,18 @@ def from_config(config: dict[str, Any]) -> FeatureExtractor:
         raise DataError(f"unknown feature extractor kind {kind!r}; known: {sorted(kinds)}")
     extractor: FeatureExtractor = kinds[kind].from_config(config)
     return extractor
+
+
+def unknown_key(config: Mapping[str, Any], valid: Iterable[str], what: str) -> None:
+    """A one-line DataError for the first key of ``config`` not in ``valid``.
+
+    The message names the key, the nearest valid key (if one is close) and all of them.
+    """
+    from toolwatch._errors import DataError
+
+    allowed = sorted(set(valid) - {"kind"})
+    for key in config:
+        if key != "kind" and key not in allowed:
+            near = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.5)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise DataError(f"unknown {what} {key!r}; {hint}allowed: {', '.join(allowed)}")

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from toolwatch._errors import DataError
+from toolwatch.features._base import unknown_key
 from toolwatch.features._units import band_level, channel_scale, check_scaling
 from toolwatch.narx import ModelStructure, NarxModel, fit_structure, identify
 from toolwatch.nofrf import (
@@ -355,10 +356,7 @@ class NofrfExtractor:
 
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> NofrfExtractor:
-        unknown = set(config) - _CONFIG_KEYS
-        if unknown:
-            raise DataError(f"unknown NOFRF extractor option(s) {sorted(unknown)}; allowed: "
-                            f"{sorted(_CONFIG_KEYS - {'kind'})}")
+        unknown_key(config, _CONFIG_KEYS, "NOFRF extractor option")
         kwargs = {k: v for k, v in config.items() if k != "kind"}
         if "band" in kwargs:
             kwargs["band"] = tuple(kwargs["band"])

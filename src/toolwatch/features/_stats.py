@@ -72,6 +72,9 @@ class SignalStatsExtractor:
 
     @classmethod
     def from_config(cls, config: dict[str, Any]) -> SignalStatsExtractor:
+        from toolwatch.features._base import unknown_key
+
+        unknown_key(config, ("kind", "channel"), "signal-statistics option")
         return cls(channel=config.get("channel", "output"))
 
     def __repr__(self) -> str:
