@@ -1,9 +1,13 @@
-"""``serve``: the online monitoring service and its dashboard."""
+"""``serve``: the online monitoring service and its dashboard; its tokens."""
 
 from __future__ import annotations
 
+import time
+from typing import Any
+
 import typer
 
+from toolwatch._errors import ToolwatchError
 from toolwatch.cli._common import app, emit_json, err_console
 from toolwatch.cli._storage import _open_storage
 
@@ -21,34 +25,87 @@ def serve(
     dask_address: str = typer.Option(None, help="Dask scheduler address (tcp://HOST:PORT)."),
     issue_token: str = typer.Option(None, help="Print a new token for this machine ('*' for "
                                     "all) and exit."),
-    json_out: bool = typer.Option(False, "--json", help="With --issue-token: JSON output."),
+    role: str = typer.Option("write", help="With --issue-token: write (posts, settings and "
+                             "reads) or read (reads only; scope '*')."),
+    list_tokens: bool = typer.Option(False, "--list-tokens", help="List the stored tokens "
+                                     "(id, role, scope, created, digest prefix) and exit."),
+    revoke_token: str = typer.Option(None, help="Delete the token with this id, digest "
+                                     "prefix or value, and exit."),
+    read_auth: bool = typer.Option(False, "--read-auth", help="Reads (API, event stream, "
+                                   "/metrics) need a token too."),
+    access_log: bool = typer.Option(True, "--access-log/--no-access-log", help="One log "
+                                    "line per request (method, path, status, duration, "
+                                    "machine)."),
+    log_format: str = typer.Option("json", help="Log lines as json or text (one line each)."),
+    json_out: bool = typer.Option(False, "--json", help="With --issue-token, --list-tokens, "
+                                  "--revoke-token: JSON output."),
     sqlite_sync: str = typer.Option("normal", help="SQLite synchronous: normal (survives a "
                                     "crash of the service) or full (also a power loss)."),
 ) -> None:
     """Run the online monitoring service and its dashboard (FastAPI + Uvicorn)."""
+    if log_format not in ("json", "text"):
+        raise ToolwatchError(f"--log-format must be json or text, got {log_format!r}")
+    if role not in ("write", "read"):
+        raise ToolwatchError(f"--role must be write or read, got {role!r}")
+    url = _database_url(db)
+    storage = _open_storage(url)
+    if issue_token or list_tokens or revoke_token:
+        _tokens(storage, issue_token, role, list_tokens, revoke_token, json_out)
+        return
     import uvicorn
 
     from toolwatch.parallel import get_executor
-    from toolwatch.service import ServiceConfig, UploadLimits, create_app, default_url
-    from toolwatch.service import issue_token as new_token
+    from toolwatch.service import ServiceConfig, UploadLimits, create_app
+    from toolwatch.service._logs import configure_logging
 
-    url = db or default_url()
-    storage = _open_storage(url)
-    if issue_token:
-        token = new_token(storage, issue_token)
-        if json_out:
-            emit_json({"machine": issue_token, "token": token})
-        else:
-            typer.echo(token)
-        return
     storage.engine.dispose()  # it opens; the service opens its own
     limits = UploadLimits(max_bytes=int(max_upload_mb * 2**20))
     pool = None if executor == "serial" else get_executor(executor, address=dask_address)
     config = ServiceConfig(database=url, limits=limits, webhooks=list(webhook), mqtt=mqtt,
-                           mqtt_prefix=mqtt_prefix, executor=pool, synchronous=sqlite_sync)
-    err_console.print(f"toolwatch serve: http://{host}:{port}/ (database {url})",
-                      highlight=False)
+                           mqtt_prefix=mqtt_prefix, executor=pool, synchronous=sqlite_sync,
+                           read_auth=read_auth, access_log=access_log)
+    err_console.print(f"toolwatch serve: http://{host}:{port}/ (database {url}"
+                      f"{', reads need a token' if read_auth else ''})", highlight=False)
+    configure_logging(log_format)
     # keep-alive well above a DAQ's posting period (uvicorn's 5 s default races a machine
     # posting every 5 s: the connection closes just as the next request is sent)
     uvicorn.run(create_app(config), host=host, port=port, log_level="warning",
-                timeout_graceful_shutdown=2, timeout_keep_alive=75)
+                log_config=None, access_log=False, timeout_graceful_shutdown=2,
+                timeout_keep_alive=75)
+
+
+def _database_url(db: str | None) -> str:
+    from toolwatch.service import default_url
+
+    return db or default_url()
+
+
+def _tokens(storage: Any, issue: str | None, role: str, list_all: bool,
+            revoke: str | None, json_out: bool) -> None:
+    """``--issue-token``, ``--list-tokens`` and ``--revoke-token``."""
+    from toolwatch.service import issue_token as new_token
+    from toolwatch.service._auth import list_tokens, revoke_token
+
+    if sum(bool(x) for x in (issue, list_all, revoke)) > 1:
+        raise ToolwatchError("give one of --issue-token, --list-tokens and --revoke-token")
+    if issue:
+        token = new_token(storage, issue, role)
+        if json_out:
+            emit_json({"machine": issue, "role": role, "token": token})
+        else:
+            typer.echo(token)
+    elif list_all:
+        entries = list_tokens(storage)
+        if json_out:
+            emit_json(entries)
+        else:
+            for e in entries:
+                created = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(float(e["created"])))
+                typer.echo(f"{e['id']}\t{e['role']}\t{e['scope']}\t{created}\t{e['digest']}")
+    elif revoke:
+        gone = revoke_token(storage, revoke)
+        if json_out:
+            emit_json({"revoked": gone})
+        else:
+            typer.echo(f"revoked token {gone['id']} ({gone['role']}, {gone['scope']}, digest "
+                       f"{gone['digest']})")

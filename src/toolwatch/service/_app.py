@@ -1,8 +1,12 @@
 """The HTTP service (FastAPI): segments in; T², limit, alarm state and latency out.
 
 Writes need ``Authorization: Bearer <token>`` with a token scoped to the machine; reads
-(history, alarms, the dashboard, the event stream) are open, read-only. The OpenAPI
-schema is at ``/openapi.json`` and browsable at ``/docs``.
+(history, alarms, the event stream, ``/metrics``) are open, or need a token with
+``ServiceConfig.read_auth``. The dashboard's files, ``/health`` and the OpenAPI schema
+(``/openapi.json``, browsable at ``/docs``) are always open. Every request passes the
+:class:`~toolwatch.service._middleware.ServiceMiddleware` (read access, JSON checks,
+security headers, last-resort errors, metrics, access log); every error is one JSON
+line ``{"detail": ...}`` with a 4xx status.
 """
 
 from __future__ import annotations
@@ -18,18 +22,23 @@ from importlib import resources
 from typing import Annotated, Any
 
 from fastapi import FastAPI, File, Form, Query, Request, UploadFile
-from fastapi.responses import JSONResponse, RedirectResponse, StreamingResponse
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, RedirectResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, Field
 
 from toolwatch._errors import DataError, FileFormatError, ToolwatchError
 from toolwatch.parallel import Executor
-from toolwatch.service._auth import AuthError, ScopeError, check_name
-from toolwatch.service._deps import Writer
+from toolwatch.service._auth import AuthError, ScopeError, check_name, role_of, token_scope
+from toolwatch.service._deps import OperationName, ToolName, Writer
 from toolwatch.service._engine import MonitoringEngine
+from toolwatch.service._metrics import ServiceMetrics
+from toolwatch.service._middleware import ServiceMiddleware
 from toolwatch.service._notify import EventFeed, EventHub, MqttNotifier, WebhookNotifier
 from toolwatch.service._operator import operator_router
 from toolwatch.service._results import Conflict, NotFound
+from toolwatch.service._security import bearer
+from toolwatch.service._settings import check_operation, load_json
 from toolwatch.service._storage import Storage
 from toolwatch.service._upload import (
     UploadLimits,
@@ -66,6 +75,10 @@ class ServiceConfig:
         SQLite's ``synchronous`` setting (see :class:`Storage`).
     event_poll_s : float
         How often the live stream polls the database for new events (s).
+    read_auth : bool
+        Whether reads (API, event stream, ``/metrics``) need a token (any issued one).
+    access_log : bool
+        Whether each request writes one access-log line (logger ``toolwatch.access``).
     """
 
     database: str
@@ -76,6 +89,8 @@ class ServiceConfig:
     executor: Executor | None = None
     synchronous: str = "NORMAL"
     event_poll_s: float = 0.5
+    read_auth: bool = False
+    access_log: bool = True
 
 
 class OperationConfig(BaseModel):
@@ -147,6 +162,26 @@ def _status(exc: ToolwatchError) -> int:
     return 400
 
 
+_WHERE = {"query": "query parameter", "path": "path parameter", "body": "body field",
+          "header": "header", "cookie": "cookie"}
+
+
+def validation_detail(exc: RequestValidationError) -> str:
+    """FastAPI's list of validation errors as one line: the first error, and a count."""
+    errors = list(exc.errors())
+    if not errors:
+        return "the request does not match the API; see /docs"
+    first = errors[0]
+    loc = [str(part) for part in first.get("loc", ())]
+    where = _WHERE.get(loc[0], loc[0]) if loc else "request"
+    name = ".".join(loc[1:])
+    shown = first.get("input")
+    got = "" if isinstance(shown, dict | list) or shown is None else f" (got {shown!r:.60})"
+    more = f"; and {len(errors) - 1} more" if len(errors) > 1 else ""
+    text = f"{where} {name!r}: " if name else f"{where}: "
+    return " ".join(f"{text}{first.get('msg', 'invalid')}{got}{more}".split())
+
+
 def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) -> FastAPI:
     """Build the service.
 
@@ -169,6 +204,8 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
         outputs.append(MqttNotifier(host or "127.0.0.1", int(port or 1883),
                                     prefix=config.mqtt_prefix))
     engine.listeners.extend(outputs)
+    metrics = ServiceMetrics(lambda: hub.n_subscribers)
+    engine.listeners.append(metrics)
 
     from contextlib import asynccontextmanager
 
@@ -197,27 +234,61 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
                               "moving-window T² chart, run-rule alarms.", lifespan=lifespan)
     app.state.engine = engine
     app.state.hub = hub
+    app.state.metrics = metrics
+    app.add_middleware(ServiceMiddleware, storage=engine.storage, metrics=metrics,
+                       read_auth=config.read_auth, max_json_bytes=limits.max_bytes,
+                       access_log=config.access_log)
 
     @app.exception_handler(ToolwatchError)
     async def _bad_input(_request: Request, exc: ToolwatchError) -> JSONResponse:
-        return JSONResponse({"detail": " ".join(str(exc).split())}, status_code=_status(exc))
+        status = _status(exc)
+        headers = {"www-authenticate": 'Bearer realm="toolwatch"'} if status == 401 else None
+        return JSONResponse({"detail": " ".join(str(exc).split())}, status_code=status,
+                            headers=headers)
 
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        return JSONResponse({"detail": validation_detail(exc)}, status_code=422)
 
     @app.get("/", include_in_schema=False)
     def _root() -> RedirectResponse:
         return RedirectResponse("/dashboard/")
 
+    @app.get("/health")
     @app.get(f"{API}/health")
-    def health() -> dict[str, str]:
-        """Liveness: the service answers and reaches its database."""
-        engine.machine_known("")
-        return {"status": "ok"}
+    def health() -> JSONResponse:
+        """Liveness and readiness: the service answers and reaches its database (else 503)."""
+        try:
+            engine.machine_known("")
+        except Exception as exc:  # any database failure is "not ready", in one line
+            logger.warning("health check: the database is unreachable: %s",
+                           " ".join(str(exc).split())[:300])
+            return JSONResponse({"status": "unavailable", "database": "unreachable"},
+                                status_code=503)
+        return JSONResponse({"status": "ok", "database": "ok",
+                             "event_stream_clients": hub.n_subscribers,
+                             "read_auth": config.read_auth})
+
+    @app.get("/metrics", include_in_schema=False)
+    def metrics_endpoint() -> Response:
+        """Prometheus text exposition of this process's metrics."""
+        return Response(metrics.render(), media_type=metrics.content_type)
+
+    @app.get(f"{API}/whoami")
+    async def whoami(request: Request) -> dict[str, Any]:
+        """Whether reads need a token here, and the role of the one sent (if any)."""
+        token = bearer(request.headers.get("authorization"))
+        scope = None if token is None else await asyncio.to_thread(
+            token_scope, engine.storage, token)
+        return {"read_auth": config.read_auth, "authenticated": scope is not None,
+                "role": None if scope is None else role_of(scope)}
 
     @app.put(f"{API}/machines/{{machine}}/operations/{{operation}}")
-    def configure_operation(machine: Writer, operation: str,
+    def configure_operation(machine: Writer, operation: OperationName,
                             body: OperationConfig) -> dict[str, Any]:
         """Configure the teach-in of new tools doing ``operation`` on ``machine``."""
-        check_name(operation, "operation")
+        check_operation(body.extractor, body.monitor, body.teach_in_segments,
+                        body.teach_in_seconds, body.channels)
         return engine.configure_operation(machine, operation, body.extractor, body.monitor,
                                           body.teach_in_segments, body.teach_in_seconds,
                                           body.channels, body.wear)
@@ -235,12 +306,10 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
             raise UploadTooLarge(f"monitor file exceeds {limits.max_bytes} bytes")
         extractor_config = None
         if extractor:
-            try:
-                extractor_config = json.loads(extractor)
-            except json.JSONDecodeError as exc:
-                raise ToolwatchError(f"extractor is not JSON ({exc})") from exc
-        life = engine.register_monitor(machine, tool, operation, raw.decode("utf-8", "replace"),
-                                       extractor_config)
+            extractor_config = load_json(extractor, "extractor")
+        text = raw.decode("utf-8", "replace")
+        load_json(text, "the monitor file")  # depth and finite numbers, before the engine
+        life = engine.register_monitor(machine, tool, operation, text, extractor_config)
         return {"machine": machine, "tool": tool, "operation": operation, "life": life}
 
     @app.post(f"{API}/machines/{{machine}}/segments", response_model=SegmentOut)
@@ -262,8 +331,10 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
             check_name(value, what)
         _check_time(time_s)
         payload = await _read_limited(request, limits.max_bytes)
-        return await asyncio.to_thread(_score_segment, engine, limits, machine, tool,
-                                       operation, segment_id, payload, fs, time_s, started)
+        result = await asyncio.to_thread(_score_segment, engine, limits, machine, tool,
+                                         operation, segment_id, payload, fs, time_s, started)
+        metrics.observe_post(machine, "segment", result)
+        return result
 
     @app.post(f"{API}/machines/{{machine}}/features", response_model=SegmentOut)
     def post_features(machine: Writer, body: FeaturePost) -> dict[str, Any]:
@@ -274,18 +345,22 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
             check_name(value, what)
         _check_time(body.time)
         x = check_features(body.features, limits)
-        return engine.score_features(machine, body.tool, body.operation, body.segment_id, x,
-                                     features_digest(x), body.time, started).to_dict()
+        result = engine.score_features(machine, body.tool, body.operation, body.segment_id, x,
+                                       features_digest(x), body.time, started).to_dict()
+        metrics.observe_post(machine, "features", result)
+        return result
 
     @app.post(f"{API}/machines/{{machine}}/tools/{{tool}}/change")
-    def tool_change(machine: Writer, tool: str,
+    def tool_change(machine: Writer, tool: ToolName,
                     operation: Annotated[str | None, Query()] = None) -> dict[str, Any]:
         """A tool change: the tool's current lives end; its next segment starts a new one."""
+        if operation is not None:
+            check_name(operation, "operation")
         return {"machine": machine, "tool": tool,
                 "retired": engine.tool_change(machine, tool, operation)}
 
     @app.post(f"{API}/machines/{{machine}}/tools/{{tool}}/wear")
-    def add_wear(machine: Writer, tool: str, body: WearPost) -> dict[str, Any]:
+    def add_wear(machine: Writer, tool: ToolName, body: WearPost) -> dict[str, Any]:
         """Enter a flank-wear measurement VB (shown on the dashboard's chart)."""
         _check_time(body.time)
         engine.add_wear(machine, tool, body.vb_um, body.time)

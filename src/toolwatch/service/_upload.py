@@ -128,27 +128,67 @@ def parse_segment(
     return SegmentData(u=u, y=y, fs=float(fs), digest=segment_digest(u, y, fs))
 
 
-def _parse_npy(payload: bytes, limits: UploadLimits) -> tuple[np.ndarray, np.ndarray]:
+def npy_header(payload: bytes) -> tuple[np.dtype, bool, tuple[int, ...], int]:
+    """The dtype, Fortran order, shape and data offset of a ``.npy`` upload's header.
+
+    Parsed with NumPy's header readers (format versions 1.0 and 2.0), without touching
+    the data: any failure of the header (truncated, malformed, a declared shape that
+    is not a tuple of sizes) is a :class:`FileFormatError`.
+    """
+    buf = io.BytesIO(payload)
     try:
-        arr = np.load(io.BytesIO(payload), allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise FileFormatError(f"the .npy upload cannot be read ({exc}); send np.save "
-                              "output of a float array") from exc
-    if not isinstance(arr, np.ndarray):
-        raise FileFormatError("the upload holds several arrays (.npz); send one .npy array")
-    if arr.dtype.kind != "f":
-        raise DataError(f"segment array has dtype {arr.dtype}; send float32 or float64 "
-                        "samples")
-    if arr.ndim != 2 or 2 not in arr.shape:
-        raise DataError(f"segment array has shape {arr.shape}; send shape (2, n) or (n, 2) "
-                        "with the input channel first")
-    data = arr if arr.shape[0] == 2 else arr.T
-    if data.shape[1] > limits.max_samples:
-        raise UploadTooLarge(f"segment of {data.shape[1]} samples per channel exceeds the "
-                             f"limit of {limits.max_samples}")
-    if data.shape[1] < limits.min_samples:
-        raise DataError(f"segment has {data.shape[1]} samples per channel, need at least "
+        version = np.lib.format.read_magic(buf)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(buf)
+        elif version == (2, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(buf)
+        else:
+            raise FileFormatError(f".npy format version {version[0]}.{version[1]} is not "
+                                  "accepted; send np.save output of a float array "
+                                  "(version 1.0 or 2.0)")
+    except ToolwatchError:
+        raise
+    except Exception as exc:  # a hostile header: tokenize, literal_eval, dtype errors
+        raise FileFormatError(f"the .npy upload cannot be read: its header is malformed "
+                              f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]}); "
+                              "send np.save output of a float array") from None
+    if not isinstance(shape, tuple) or not all(
+        isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape
+    ):
+        raise FileFormatError(f"the .npy header declares shape {shape!r:.80}; send np.save "
+                              "output of a float array")
+    return np.dtype(dtype), bool(fortran), shape, buf.tell()
+
+
+def _parse_npy(payload: bytes, limits: UploadLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Check the header's dtype, shape and size against the limits and the payload, then
+    view the samples (``np.frombuffer``): nothing is allocated for a declared size."""
+    dtype, fortran, shape, offset = npy_header(payload)
+    if dtype.hasobject:
+        raise FileFormatError("the .npy upload cannot be read: it declares Python objects "
+                              "(a pickle), never loaded here; send a float array")
+    if dtype.kind != "f" or dtype.fields is not None:
+        raise DataError(f"segment array has dtype {dtype}; send float32 or float64 samples")
+    if len(shape) != 2 or 2 not in shape:
+        raise DataError(f"segment array has shape {shape}; send shape (2, n) or (n, 2) with "
+                        "the input channel first")
+    n = shape[1] if shape[0] == 2 else shape[0]
+    if n > limits.max_samples:
+        raise UploadTooLarge(f"segment of {n} samples per channel exceeds the limit of "
+                             f"{limits.max_samples}")
+    if n < limits.min_samples:
+        raise DataError(f"segment has {n} samples per channel, need at least "
                         f"{limits.min_samples}")
+    need = 2 * n * dtype.itemsize
+    have = len(payload) - offset
+    if have != need:
+        state = "truncated" if have < need else "longer than declared"
+        raise FileFormatError(f"the .npy upload is {state}: its header declares shape "
+                              f"{shape} ({need} bytes of data), it carries {have}; send the "
+                              "whole np.save output")
+    arr = np.frombuffer(payload, dtype=dtype, count=2 * n, offset=offset)
+    arr = arr.reshape(shape, order="F" if fortran else "C")
+    data = arr if shape[0] == 2 else arr.T
     return data[0].astype(float), data[1].astype(float)
 
 
@@ -160,9 +200,16 @@ def _parse_tdms(
     with tempfile.TemporaryDirectory(prefix="toolwatch-upload-") as tmp:
         path = Path(tmp) / "segment.tdms"
         path.write_bytes(payload)
-        with read(path, channels=channels, fs=fs) as rec:
-            if rec.n_samples > limits.max_samples:
-                raise UploadTooLarge(f"TDMS segment of {rec.n_samples} samples per channel "
-                                     f"exceeds the limit of {limits.max_samples}")
-            u, y = rec.data(0, rec.n_samples)
-            return np.asarray(u, dtype=float), np.asarray(y, dtype=float), float(rec.fs)
+        try:
+            with read(path, channels=channels, fs=fs) as rec:
+                if rec.n_samples > limits.max_samples:
+                    raise UploadTooLarge(f"TDMS segment of {rec.n_samples} samples per "
+                                         f"channel exceeds the limit of {limits.max_samples}")
+                u, y = rec.data(0, rec.n_samples)
+                return np.asarray(u, dtype=float), np.asarray(y, dtype=float), float(rec.fs)
+        except ToolwatchError:
+            raise
+        except Exception as exc:  # a hostile file the reader did not map: still a refusal
+            raise FileFormatError(f"the TDMS upload cannot be read ({type(exc).__name__}: "
+                                  f"{' '.join(str(exc).split())[:160]}); send the file as "
+                                  "the DAQ wrote it") from None
