@@ -287,7 +287,7 @@ def test_cli_extract_reports_failures(recordings, tmp_path, capsys):
     assert code == 0
     captured = capsys.readouterr()
     assert "5 rows, 4 extracted, 0 already done, 1 failed" in captured.out
-    assert f"failed: {bad.resolve()} file:" in captured.err
+    assert f"failed: 1 file unreadable: {bad.resolve()} holds no numeric" in captured.err
 
 
 def _two_sets():
@@ -428,7 +428,7 @@ def test_extractor_warnings_are_recorded_per_segment_and_summarised_once(tmp_pat
     worst = float(ratios[np.flatnonzero(ratios >= 1)[0]])  # the first diverging order's
     assert summary.warnings == [
         "1 of 4 segments: Volterra series not converging at the excitation amplitude, "
-        f"ratio up to {worst:.3g}"]
+        f"ratio up to {worst:.3g} (first: {path.name} segment 3)"]
     assert summary.to_dict()["warnings"] == summary.warnings
 
 

@@ -70,10 +70,10 @@ def test_structure_file_and_bad_flags_exit_2(files, tmp_path, capsys):
     out = str(tmp_path / "g.parquet")
     cases = [
         (["--structure-file", str(tmp_path / "s.json")], "does not match the extractor"),
-        (["--amplitude", "0"], "excitation amplitude must be > 0"),
-        (["--amplitude", "loud"], "amplitude must be 'operating', 'paper'"),
-        (["--scaling", "1,x"], "--scaling must be none, metadata or SU,SY"),
-        (["--structure", "tool"], "--structure must be 'segment' or 'life'"),
+        (["--amplitude", "0"], "excitation amplitude (--amplitude) must be > 0"),
+        (["--amplitude", "loud"], "amplitude (--amplitude) must be 'operating', 'paper'"),
+        (["--scaling", "1,x"], "scaling (--scaling) must be none, metadata or SU,SY"),
+        (["--structure", "tool"], "structure (--structure) must be 'segment' or 'life'"),
         (["--train-where", "layer <= 1"], "use it with --structure life"),
     ]
     for extra, message in cases:

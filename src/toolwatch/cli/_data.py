@@ -10,6 +10,27 @@ import typer
 
 from toolwatch._errors import FileFormatError, ToolwatchError
 from toolwatch.cli._common import (
+    AmplitudeFractionOpt,
+    AmplitudeOpt,
+    BandOpt,
+    ConfigOpt,
+    DegreeOpt,
+    DurationOpt,
+    EveryOpt,
+    FeaturesOpt,
+    FsOpt,
+    InputOpt,
+    LagsOpt,
+    LengthOpt,
+    LogOpt,
+    ModelRateOpt,
+    OrdersOpt,
+    OutputOpt,
+    ResolutionOpt,
+    ScalingOpt,
+    StatsChannelOpt,
+    StructureOpt,
+    TermsOpt,
     app,
     check_figure_path,
     console,
@@ -99,87 +120,93 @@ def identify(
 
 @app.command()
 def extract(
-    files: list[Path] = typer.Argument(..., help="Recordings (TDMS, MAT, HDF5, WAV, CSV, NPY)."),
+    files: list[Path] = typer.Argument(
+        None, help="Recordings (TDMS, MAT, HDF5, WAV, CSV, NPY); without them, the files "
+                   "of --manifest."),
     table: Path = typer.Option(..., "-o", "--table", help="Feature table to write (.parquet)."),
-    input_ch: str | None = typer.Option(None, "--input", help="Input (spindle) channel."),
-    output_ch: str | None = typer.Option(None, "--output", help="Output (base) channel."),
-    fs: float | None = typer.Option(None, "--fs", help="Sampling rate in Hz, if not stored."),
-    length: float = typer.Option(1.0, "--length", help="Snapshot length in seconds."),
-    every: float = typer.Option(5.0, "--every", help="Seconds between snapshot starts."),
-    features: str = typer.Option("nofrf", "--features", help="nofrf or stats."),
-    band: tuple[float, float] | None = typer.Option(
-        None, "--band", help="NOFRF excitation band F1 F2 in Hz [default: 167 177]."),
-    orders: int | None = typer.Option(None, "--orders", help="Highest NOFRF order [3]."),
-    model_rate: float | None = typer.Option(
-        None, "--model-rate", help="Model rate in Hz after decimation [2560]."),
-    lags: tuple[int, int] | None = typer.Option(None, "--lags", help="NARX lags NY NU [4 4]."),
-    degree: int | None = typer.Option(None, "--degree", help="NARX polynomial degree [3]."),
-    terms: int | None = typer.Option(None, "--terms", help="NARX terms FROLS selects [20]."),
-    structure: str = typer.Option(
-        "segment", "--structure",
-        help="segment: terms selected per snapshot (paper); life: one term set for the "
-             "recordings (one tool), from --structure-file or selected from the snapshots "
-             "--train-where picks (all if not given), written to TABLE.structure.json."),
+    config: ConfigOpt = None,
+    features: FeaturesOpt = None,
+    band: BandOpt = None,
+    orders: OrdersOpt = None,
+    model_rate: ModelRateOpt = None,
+    amplitude: AmplitudeOpt = None,
+    amplitude_fraction: AmplitudeFractionOpt = None,
+    lags: LagsOpt = None,
+    degree: DegreeOpt = None,
+    terms: TermsOpt = None,
+    structure: StructureOpt = None,
+    log: LogOpt = None,
+    scaling: ScalingOpt = None,
+    resolution: ResolutionOpt = None,
+    duration: DurationOpt = None,
+    stats_channel: StatsChannelOpt = None,
+    length: LengthOpt = None,
+    every: EveryOpt = None,
+    input_ch: InputOpt = None,
+    output_ch: OutputOpt = None,
+    fs: FsOpt = None,
     structure_file: Path | None = typer.Option(
         None, "--structure-file", help="A model structure JSON to fit (implies life)."),
     train_where: str | None = typer.Option(
         None, "--train-where", help="With --structure life: condition on tool, layer, "
-                                    "round, segment, time, wear, file picking the snapshots."),
-    amplitude: str = typer.Option(
-        "operating", "--amplitude",
-        help="Excitation amplitude of the convergence check: operating (the input's "
-             "in-band level), paper (3/(2π)) or a number > 0."),
-    amplitude_fraction: float = typer.Option(
-        1.0, "--amplitude-fraction", help="Fraction of the operating level."),
-    log: bool = typer.Option(False, "--log", help="Features log10|G_n| instead of |G_n|."),
-    scaling: str = typer.Option(
-        "none", "--scaling",
-        help="Channel units: none (as recorded), metadata (divide by the file's "
-             "sensitivity_mV_per_g: g) or SU,SY (divide input and output by these)."),
+                                    "round, segment, time, wear, file picking the snapshots "
+                                    "the terms are selected from [all]; the terms are "
+                                    "written to TABLE.structure.json."),
+    manifest: Path | None = typer.Option(
+        None, "--manifest", help="CSV with file and any of tool, layer, round, wear_um and "
+                                 "further columns (kept as table columns)."),
+    meta_from_name: str | None = typer.Option(
+        None, "--meta-from-name", help="Metadata from the file names, e.g. "
+                                       "'{tool}_L{layer}_R{round}.tdms'."),
+    wear_log: Path | None = typer.Option(
+        None, "--wear-log", help="CSV of flank wear wear_um by file, or by time (ISO 8601 "
+                                 "or s since 1970; interpolated at each snapshot)."),
+    max_failed: float = typer.Option(
+        1.0, "--max-failed", help="Exit 1 when more than this fraction of the segments "
+                                  "failed [1: only when every segment failed]."),
     workers: int | None = typer.Option(None, "--workers", help="Local worker processes."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask tcp://HOST:PORT."),
     dask_local: bool = typer.Option(False, "--dask-local", help="Start a local Dask cluster."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Start over instead of resuming."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
-    """Extract features of every snapshot of FILES into one Parquet table (resumable)."""
+    """Extract features of every snapshot of FILES into one Parquet table (resumable).
+
+    Exit code 1 when every segment failed (or more than --max-failed of them).
+    """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
-    from toolwatch.extract import extract_features, make_executor, make_extractor
+    from toolwatch.extract import config_from_cli, extract_features, file_metadata, make_executor
 
-    if (input_ch is None) != (output_ch is None):
-        raise ToolwatchError("give both --input and --output, or neither")
-    _check_recording_paths(files)
-    channels = None if input_ch is None or output_ch is None else (input_ch, output_ch)
-    options = {"band": band, "orders": orders, "model_rate": model_rate, "lags": lags,
-               "degree": degree, "terms": terms, "structure_file": structure_file,
-               "train_where": train_where, "log": log or None,
-               "amplitude_fraction": None if amplitude_fraction == 1.0 else amplitude_fraction,
-               "amplitude": None if amplitude == "operating" else amplitude,
-               "scaling": None if scaling == "none" else scaling,
-               "structure": None if structure == "segment" else structure}
-    if features != "nofrf":
-        given = [f"--{k.replace('_', '-')}" for k, v in options.items() if v is not None]
-        if given:
-            raise ToolwatchError(f"{', '.join(given)} apply to the NOFRF features only; drop "
-                                 f"them or use --features nofrf")
-        extractor = make_extractor(features)
-    else:
-        extractor = _nofrf_extractor(band=band, orders=orders, model_rate=model_rate,
-                                     lags=lags, degree=degree, terms=terms,
-                                     structure=structure, amplitude=amplitude,
-                                     amplitude_fraction=amplitude_fraction, log=log,
-                                     scaling=scaling)
-        if structure_file is not None:
-            from toolwatch.narx import ModelStructure
+    if not 0.0 <= max_failed <= 1.0:
+        raise ToolwatchError(f"--max-failed must be a fraction in 0..1, got {max_failed:g}")
+    cfg = config_from_cli(
+        config, features=features, band=band, orders=orders, model_rate=model_rate,
+        amplitude=amplitude, amplitude_fraction=amplitude_fraction, lags=lags, degree=degree,
+        terms=terms, structure=structure, log=log, scaling=scaling, resolution=resolution,
+        duration=duration, stats_channel=stats_channel, length=length, every=every,
+        input=input_ch, output=output_ch, fs=fs)
+    if cfg.features != "nofrf" and (structure_file is not None or train_where is not None):
+        given = [o for o, v in (("--structure-file", structure_file),
+                                ("--train-where", train_where)) if v is not None]
+        raise ToolwatchError(f"{', '.join(given)} apply to the NOFRF features only; drop "
+                             "them or use --features nofrf")
+    if structure_file is None and cfg.structure != "life" and train_where is not None:
+        raise ToolwatchError("--train-where picks the snapshots a structure is selected "
+                             "from; use it with --structure life")
+    _check_recording_paths(list(files or []))
+    paths, file_meta = file_metadata(list(files or []), manifest=manifest,
+                                     pattern=meta_from_name, wear_log=wear_log)
+    recordings = [Path(p) for p in paths]
+    _check_recording_paths(recordings)
+    extractor = cfg.extractor_for_files(recordings)  # refused here, before any extraction
+    if structure_file is not None:
+        from toolwatch.narx import ModelStructure
 
-            extractor = extractor.with_structure(ModelStructure.from_json(structure_file))
-        elif structure == "life":
-            extractor = _select_life(extractor, files, table, channels, fs, length, every,
-                                     train_where, quiet=as_json)
-        elif train_where is not None:
-            raise ToolwatchError("--train-where picks the snapshots a structure is selected "
-                                 "from; use it with --structure life")
+        extractor = extractor.with_structure(ModelStructure.from_json(structure_file))
+    elif cfg.structure == "life":
+        extractor = _select_life(extractor, recordings, table, cfg, train_where, file_meta,
+                                 quiet=as_json)
     with quiet_logger("toolwatch.extract"), make_executor(workers, scheduler,
                                                           dask_local) as executor, Progress(
         "{task.description}", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
@@ -187,68 +214,48 @@ def extract(
     ) as bar:
         task = bar.add_task(f"extracting ({executor.n_workers} workers)", total=None)
         summary = extract_features(
-            files, table, extractor, channels=channels, fs=fs, length=length, every=every,
-            executor=executor, overwrite=overwrite,
+            recordings, table, extractor, channels=cfg.channels, fs=cfg.fs,
+            length=cfg.length, every=cfg.every, executor=executor, overwrite=overwrite,
+            file_meta=file_meta,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
     unread = [f for f in summary.failures if f["segment"] is None]
-    if summary.n_extracted + summary.n_skipped == 0 and len(unread) == len(files):
-        raise FileFormatError(f"none of the {len(files)} recording(s) could be read "
+    if summary.n_extracted + summary.n_skipped == 0 and len(unread) == len(recordings):
+        raise FileFormatError(f"none of the {len(recordings)} recording(s) could be read "
                               f"({unread[0]['error']})")
     if as_json:
         emit_json(summary.to_dict())
-        return
-    console.print(f"{summary.output}: {summary.n_segments} rows, {summary.n_extracted} "
-                  f"extracted, {summary.n_skipped} already done, {summary.n_failed} failed "
-                  f"({summary.segments_per_second:.1f} segments/s)", highlight=False,
-                  soft_wrap=True)
-    for failure in summary.failures:
-        seg = "file" if failure["segment"] is None else f"segment {failure['segment']}"
-        err_console.print(f"failed: {failure['file']} {seg}: {failure['error']}",
-                          highlight=False, soft_wrap=True)
-    for line in summary.warnings:
-        err_console.print(f"warning: {line}", highlight=False, soft_wrap=True)
-
-
-def _nofrf_extractor(*, band: tuple[float, float] | None, orders: int | None,
-                     model_rate: float | None, lags: tuple[int, int] | None,
-                     degree: int | None, terms: int | None, structure: str, amplitude: str,
-                     amplitude_fraction: float, log: bool, scaling: str) -> Any:
-    """The NOFRF extractor of the ``extract`` flags (paper defaults where not given)."""
-    from toolwatch.features import NofrfExtractor
-    from toolwatch.preprocess import Preprocessor
-
-    if structure not in ("segment", "life"):
-        raise ToolwatchError(f"--structure must be 'segment' or 'life', got {structure!r}")
-    identify: dict[str, Any] = {}
-    if lags is not None:
-        identify["ny"], identify["nu"] = int(lags[0]), int(lags[1])
-    if degree is not None:
-        identify["degree"] = int(degree)
-    if terms is not None:
-        identify["max_terms"] = int(terms)
-    kwargs: dict[str, Any] = {"identify": identify, "structure": structure, "log": log,
-                              "amplitude": amplitude, "amplitude_fraction": amplitude_fraction}
-    if model_rate is not None:
-        kwargs["preprocess"] = Preprocessor(detrend="linear", target_fs=model_rate)
-    if band is not None:
-        kwargs["band"] = band
-    if orders is not None:
-        kwargs["orders"] = orders
-    if scaling in ("none", "metadata"):
-        kwargs["scaling"] = scaling
     else:
-        try:
-            kwargs["scaling"] = tuple(float(v) for v in scaling.split(","))
-        except ValueError:
-            raise ToolwatchError(f"--scaling must be none, metadata or SU,SY (two numbers), "
-                                 f"got {scaling!r}") from None
-    return NofrfExtractor(**kwargs)
+        console.print(f"{summary.output}: {summary.n_segments} rows, {summary.n_extracted} "
+                      f"extracted, {summary.n_skipped} already done, {summary.n_failed} "
+                      f"failed ({summary.segments_per_second:.1f} segments/s)",
+                      highlight=False, soft_wrap=True)
+        for line in summary.failure_lines():
+            err_console.print(f"failed: {line}", highlight=False, soft_wrap=True)
+        for line in summary.warnings:
+            err_console.print(f"warning: {line}", highlight=False, soft_wrap=True)
+    _exit_on_failures(summary, max_failed)
 
 
-def _select_life(extractor: Any, files: list[Path], table: Path,
-                 channels: tuple[str, str] | None, fs: float | None, length: float,
-                 every: float, train_where: str | None, quiet: bool) -> Any:
+def _exit_on_failures(summary: Any, max_failed: float) -> None:
+    """Exit 1 with one line when every segment failed, or more than ``max_failed``."""
+    if not (summary.all_failed or summary.failed_fraction > max_failed):
+        return
+    if summary.all_failed:
+        what = (f"every one of the {summary.n_segments} segments failed, so the table "
+                "has nothing to train on")
+    else:
+        what = (f"{summary.failed_fraction:.0%} of the {summary.n_segments} segments "
+                f"failed, more than --max-failed {max_failed:g}")
+    reasons = summary.failure_lines()
+    reason = f"; {reasons[0]}" if reasons else ""
+    err_console.print(f"error: {what}{reason}", highlight=False, soft_wrap=True)
+    raise typer.Exit(1)
+
+
+def _select_life(extractor: Any, files: list[Path], table: Path, cfg: Any,
+                 train_where: str | None, file_meta: dict[str, dict[str, Any]],
+                 quiet: bool) -> Any:
     """Select one structure for the recordings (one tool) and save it beside the table."""
     import pandas as pd
 
@@ -258,11 +265,13 @@ def _select_life(extractor: Any, files: list[Path], table: Path,
 
     rows = []
     for f in files:
-        with read(f, channels=channels, fs=fs) as rec:
-            meta = _file_meta(rec.metadata)
+        with read(f, channels=cfg.channels, fs=cfg.fs) as rec:
+            meta = {**_file_meta(rec.metadata),
+                    **file_meta.get(str(f.expanduser().resolve()), {})}
+        wear = meta.get("wear", float("nan"))
         rows.append({"file": str(f), "tool": str(meta.get("tool", "-")),
                      "layer": meta.get("layer", 0), "round": meta.get("round", 0),
-                     "wear_um": meta.get("wear", float("nan"))})
+                     "wear_um": wear if isinstance(wear, float | int) else float("nan")})
     manifest = pd.DataFrame(rows)
     tools = sorted(set(manifest["tool"]))
     if len(tools) > 1:
@@ -270,7 +279,8 @@ def _select_life(extractor: Any, files: list[Path], table: Path,
                              f"recordings hold tools {', '.join(tools)}; run extract once per "
                              "tool, or give --structure-file")
     chosen = select_tool_structures(manifest, extractor, train_where or "segment >= 0",
-                                    length=length, every=every, channels=channels, fs=fs)
+                                    length=cfg.length, every=cfg.every, channels=cfg.channels,
+                                    fs=cfg.fs)
     structure = next(iter(chosen.values()))
     path = table.with_name(table.stem + ".structure.json")
     structure.to_json(path)

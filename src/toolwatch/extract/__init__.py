@@ -34,6 +34,14 @@ load_config            -- an ExtractConfig from a TOML file (docs/extract.md)
 extractor_from_mapping -- an extractor from a dict of ExtractConfig keys or a stored config
 model_rate_for         -- the default model rate of a recording's sampling rate
 recording_rates        -- the sampling rate of each recording (opened, not read)
+
+Metadata of user recordings
+---------------------------
+file_metadata      -- recordings and their metadata from a manifest, file names, a wear log
+read_meta_manifest -- per file, a manifest CSV's tool, layer, round, wear_um, extra columns
+meta_from_names    -- per file, the fields of a pattern like {tool}_L{layer}_R{round}.tdms
+read_wear_log      -- per file, the wear of a log joined by file or by time
+WearTimeline       -- VB between measurements at a snapshot's time in a recording
 """
 
 from toolwatch.extract._batch import extract_features, make_executor, make_extractor
@@ -46,6 +54,13 @@ from toolwatch.extract._config import (
     model_rate_for,
     recording_rates,
 )
+from toolwatch.extract._meta import (
+    WearTimeline,
+    file_metadata,
+    meta_from_names,
+    read_meta_manifest,
+    read_wear_log,
+)
 from toolwatch.extract._summary import ExtractionSummary, warning_summary
 from toolwatch.extract._worker import channel_properties
 
@@ -53,3 +68,5 @@ __all__ = ["ExtractionSummary", "channel_properties", "extract_features", "make_
            "make_extractor", "warning_summary"]
 __all__ += ["STANDARD_MODEL_RATES", "ExtractConfig", "config_from_cli", "extractor_from_mapping",
             "load_config", "model_rate_for", "recording_rates"]
+__all__ += ["WearTimeline", "file_metadata", "meta_from_names", "read_meta_manifest",
+            "read_wear_log"]

@@ -26,6 +26,7 @@ from toolwatch.extract._worker import (
     _Task,
 )
 from toolwatch.features._base import FeatureExtractor
+from toolwatch.features._table import META_COLUMNS
 from toolwatch.parallel import Executor, SerialExecutor
 
 __all__ = ["extract_features", "make_executor", "make_extractor"]
@@ -153,7 +154,10 @@ def extract_features(
         with ``done=0`` after planning and after every finished chunk.
     file_meta : mapping, optional
         Per file path, ``tool``/``layer``/``round``/``wear`` to write in its rows;
-        overrides the same keys found in the recording's metadata.
+        overrides the same keys found in the recording's metadata. ``wear`` may be a
+        callable of the snapshot's time in the file (a wear log joined by time,
+        :class:`toolwatch.extract.WearTimeline`); other keys become further columns (a
+        manifest's extra columns, :func:`toolwatch.extract.file_metadata`).
     overwrite : bool
         Discard existing outputs and part files instead of resuming.
     flush_every : int
@@ -251,8 +255,12 @@ def _extract_sets(
     given_meta = {str(Path(k).expanduser().resolve()): dict(v)
                   for k, v in (file_meta or {}).items()}
     tasks, meta_of, unreadable = _plan(resolved, tables, spec, given_meta)
+    fixed = {*META_COLUMNS, "warnings"}
+    extra = sorted({k for m in given_meta.values() for k in m} - fixed)
     for table in tables.values():
         table.meta_of = meta_of
+        table.extra_columns = [c for c in extra if c not in table.info_columns
+                               and c not in table.names]
     executor = executor if executor is not None else SerialExecutor()
     state = {"done": 0, "total": len(tasks)}
     if progress is not None:
@@ -279,6 +287,7 @@ def _extract_sets(
         table.flush()
         meta, _ = table.merge()
         failed = meta[meta["status"] != "ok"]
+        rows = meta["segment"].notna().to_numpy()
         summaries[name] = ExtractionSummary(
             output=table.output, n_files=len(resolved), n_segments=len(meta),
             n_skipped=table.n_skipped, n_extracted=table.n_extracted,
@@ -287,8 +296,10 @@ def _extract_sets(
                        "error": str(e)}
                       for f, s, e in zip(failed["file"], failed["segment"], failed["error"],
                                          strict=True)],
-            warnings=warning_summary(list(meta["warnings"].astype(object)
-                                          [meta["segment"].notna().to_numpy()])),
+            warnings=warning_summary(list(meta["warnings"].astype(object)[rows]),
+                                     [f"{Path(str(f)).name} segment {int(k)}" for f, k in
+                                      zip(meta["file"][rows], meta["segment"][rows],
+                                          strict=True)]),
             elapsed=time.perf_counter() - started,
         )
     return summaries

@@ -322,15 +322,20 @@ def _check(c: ExtractConfig) -> None:
     if c.model_rate is not None:
         put("model_rate", None if c.model_rate == "auto"
             else _number(c.model_rate, "model_rate"))
-    if isinstance(c.amplitude, str):
-        if c.amplitude not in ("operating", "paper"):
-            try:
-                put("amplitude", _number(float(c.amplitude), "amplitude"))
-            except ValueError:
-                raise DataError(f"amplitude (--amplitude) must be 'operating', 'paper' or a "
-                                f"number > 0, got {c.amplitude!r}") from None
-    else:
-        put("amplitude", _number(c.amplitude, "amplitude"))
+    amplitude: Any = c.amplitude
+    if isinstance(amplitude, str) and amplitude not in ("operating", "paper"):
+        try:
+            amplitude = float(amplitude)
+        except ValueError:
+            raise DataError(f"amplitude (--amplitude) must be 'operating', 'paper' or a "
+                            f"number > 0, got {c.amplitude!r}") from None
+    if not isinstance(amplitude, str):
+        if isinstance(amplitude, bool) or not isinstance(amplitude, int | float) \
+                or not (math.isfinite(amplitude) and amplitude > 0):
+            raise DataError(f"the excitation amplitude (--amplitude) must be > 0, got "
+                            f"{c.amplitude!r}; give a positive number, 'operating' or "
+                            "'paper'")
+        put("amplitude", float(amplitude))
     put("amplitude_fraction", _number(c.amplitude_fraction, "amplitude_fraction"))
     put("lags", _pair(c.lags, "lags", "positive integers NY NU", integer=True))
     put("degree", _number(c.degree, "degree", integer=True))

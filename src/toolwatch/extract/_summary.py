@@ -53,6 +53,45 @@ class ExtractionSummary:
     elapsed: float = 0.0
 
     @property
+    def all_failed(self) -> bool:
+        """Every row of the table failed (nothing to train or monitor on)."""
+        return self.n_segments > 0 and len(self.failures) == self.n_segments
+
+    @property
+    def failed_fraction(self) -> float:
+        """Rows with status ``"error"`` over all rows of the table (0 for an empty table)."""
+        return len(self.failures) / self.n_segments if self.n_segments else 0.0
+
+    def failure_lines(self) -> list[str]:
+        """One line per distinct failure reason: count, reason, first file and segment.
+
+        E.g. ``"322 of 322 segments: the input has no energy in the band ... (first:
+        r1.tdms segment 0)"``; reasons in order of first appearance.
+        """
+        groups: dict[tuple[bool, str], list[dict[str, Any]]] = {}
+        for failure in self.failures:
+            key = (failure["segment"] is None, str(failure["error"]))
+            groups.setdefault(key, []).append(failure)
+        n_rows = sum(f["segment"] is not None for f in self.failures) + self.n_ok
+        lines = []
+        for (whole_file, reason), rows in groups.items():
+            first = rows[0]
+            name = Path(str(first["file"])).name
+            if whole_file:
+                many = len(rows) > 1
+                lines.append(f"{len(rows)} file{'s' if many else ''} unreadable: {reason}"
+                             + (f" (first: {name})" if many else ""))
+            else:
+                lines.append(f"{len(rows)} of {n_rows} segments: {reason} (first: {name} "
+                             f"segment {first['segment']})")
+        return lines
+
+    @property
+    def n_ok(self) -> int:
+        """Rows of the table with status ``"ok"``."""
+        return self.n_segments - len(self.failures)
+
+    @property
     def segments_per_second(self) -> float:
         """Segments attempted in this run per wall-clock second."""
         attempted = self.n_extracted + self.n_failed
@@ -63,8 +102,8 @@ class ExtractionSummary:
         return {"output": str(self.output), "n_files": self.n_files,
                 "n_segments": self.n_segments, "n_skipped": self.n_skipped,
                 "n_extracted": self.n_extracted, "n_failed": self.n_failed,
-                "failures": self.failures, "warnings": self.warnings,
-                "elapsed_s": self.elapsed}
+                "failures": self.failures, "failure_summary": self.failure_lines(),
+                "warnings": self.warnings, "elapsed_s": self.elapsed}
 
 
 def _one_line(message: str) -> str:
@@ -86,13 +125,17 @@ _WARNING_LINES: dict[str, tuple[str, str, str]] = {
 }
 
 
-def warning_summary(warning_texts: Sequence[Any]) -> list[str]:
+def warning_summary(warning_texts: Sequence[Any],
+                    where: Sequence[str] | None = None) -> list[str]:
     """One line per warning category over the rows of a feature table.
 
     Parameters
     ----------
     warning_texts : sequence of str or None
         The table's ``warnings`` column, one entry per segment row (None or NaN: none).
+    where : sequence of str, optional
+        Per row, where it comes from (e.g. ``"r1.tdms segment 3"``); each line then ends
+        with the first row of its category, ``" (first: r1.tdms segment 3)"``.
 
     Returns
     -------
@@ -108,7 +151,8 @@ def warning_summary(warning_texts: Sequence[Any]) -> list[str]:
     counts: dict[str, int] = {}
     worst: dict[str, float] = {}
     example: dict[str, str] = {}
-    for text in warning_texts:
+    first: dict[str, str] = {}
+    for i, text in enumerate(warning_texts):
         if not isinstance(text, str) or not text:
             continue
         seen: set[str] = set()
@@ -118,6 +162,8 @@ def warning_summary(warning_texts: Sequence[Any]) -> list[str]:
                 seen.add(category)
                 counts[category] = counts.get(category, 0) + 1
                 example.setdefault(category, message)
+                if where is not None:
+                    first.setdefault(category, where[i])
             if category in _WARNING_LINES:
                 found = re.search(_WARNING_LINES[category][1], message)
                 if found is not None:
@@ -137,6 +183,8 @@ def warning_summary(warning_texts: Sequence[Any]) -> list[str]:
                 line += f", {figure} up to {worst[category]:.3g}"
         else:
             line = head + f"{category} (e.g. {example[category][:160]})"
+        if category in first:
+            line += f" (first: {first[category]})"
         lines.append(line)
     return lines
 

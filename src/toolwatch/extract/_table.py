@@ -36,6 +36,8 @@ class _Table:
         self.buffer: list[tuple[str, int | None, float, _Outcome]] = []
         #: tool/layer/round/wear per file, filled in by the planning step
         self.meta_of: dict[str, dict[str, Any]] = {}
+        #: further metadata columns the files' metadata names (a manifest's extra columns)
+        self.extra_columns: list[str] = []
         self.n_parts = 0
         self.n_skipped = 0
         self.n_extracted = 0
@@ -124,15 +126,19 @@ class _Table:
                 else:
                     X[i] = outcome.features
             meta = meta_of.get(file, {})
+            wear = meta.get("wear", math.nan)
+            if callable(wear):  # a wear log joined by time: VB at this snapshot
+                wear = wear(time_s) if segment is not None else math.nan
             records.append({"tool": meta.get("tool"), "layer": meta.get("layer"),
                             "round": meta.get("round"), "segment": segment, "time": time_s,
-                            "wear": meta.get("wear", math.nan), "file": file,
+                            "wear": wear, "file": file,
                             "status": "ok" if error is None else "error", "error": error,
                             "warnings": outcome.warnings,
                             **{c: float((outcome.info or {}).get(c, math.nan))
-                               for c in self.info_columns}})
-        meta_frame = pd.DataFrame(records,
-                                  columns=[*META_COLUMNS, "warnings", *self.info_columns])
+                               for c in self.info_columns},
+                            **{c: meta.get(c) for c in self.extra_columns}})
+        meta_frame = pd.DataFrame(records, columns=[*META_COLUMNS, "warnings",
+                                                    *self.info_columns, *self.extra_columns])
         return _with_warnings(meta_frame), X
 
     def merge(self) -> tuple[pd.DataFrame, np.ndarray]:
