@@ -95,7 +95,7 @@ def test_report_is_self_contained(report):
     assert {base64.b64decode(i) for i in images} == {p.read_bytes() for p in pngs}
     assert "src=\"http" not in page and "<script" not in page
     for text in ("Table II", "L3-R2", "Software versions", "numpy", "Timings",
-                 "no usable segment", "layer &lt;= 2", "NOFRF MEWMA ARL0",
+                 "no usable segment", "layer &lt;= 2", "Alternative charts", "NOFRF MEWMA",
                  "Warnings of the feature extraction", "24 of 96 segments: Volterra"):
         assert text in page, text
     assert "Compared with the paper" not in page  # not the demo

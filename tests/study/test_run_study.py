@@ -43,8 +43,13 @@ def test_streams_follow_the_manifest(experiment, tmp_path):
     assert np.isfinite(rows["statistic"]).all()
     assert (rows["limit"] == rows["limit"].iloc[0]).all()
     assert set(result.table["tool"]) == {"T1", "T2"}
-    assert "signal MEWMA ARL0" in result.table.columns
-    for name in ("features_stats.parquet", "charts.parquet", "table_ii.csv", "study.json"):
+    assert list(result.table.columns) == ["tool", "VB ≥ 300 µm", "signal features alarm",
+                                          "signal features VB"]  # the paper's table only
+    alt = result.alternatives
+    assert list(alt["chart"]) == ["signal MEWMA"] * 2  # the alternative, one row per tool
+    assert alt["ARL0"].str.startswith("≥").all() or alt["ARL0"].str.isdigit().all()
+    for name in ("features_stats.parquet", "charts.parquet", "table_ii.csv", "study.json",
+                 "alternatives.csv"):
         assert (tmp_path / "out" / name).is_file()
     doc = json.loads((tmp_path / "out" / "study.json").read_text())
     assert doc["config"]["train_where"] == "layer <= 2"
@@ -66,8 +71,10 @@ def test_alarm_is_the_first_run_of_points_above_the_limit(experiment):
 
 
 def test_train_where_selecting_no_layer(experiment):
-    with pytest.raises(DataError, match=r"selects no segment of tool T1, whose usable layers "
-                                        r"are 1, 2, 3; choose layers that exist"):
+    with pytest.raises(DataError, match=r"^no tool can be trained: train_where 'layer >= 7' "
+                                        r"selects no segment of tool T1, whose layers are 1, "
+                                        r"2, 3; choose layers that exist \(and a problem for "
+                                        r"1 more tool"):
         _study(experiment, train_where="layer >= 7")
 
 
@@ -96,9 +103,11 @@ def test_non_numeric_wear_is_not_measured_in_table_ii(experiment):
     table = result.table.set_index("tool")
     assert table.loc["T1", "VB ≥ 300 µm"] == NOT_MEASURED
     assert table.loc["T2", "VB ≥ 300 µm"] == "L3-R1"  # 320 µm, the first at or above 300
-    for col in ("signal features", "signal MEWMA"):
-        alarmed = table.loc["T1", f"{col} alarm"] != "no alarm"
-        assert table.loc["T1", f"{col} VB"] == (NOT_MEASURED if alarmed else "—")
+    alarmed = table.loc["T1", "signal features alarm"] != "no alarm"
+    assert table.loc["T1", "signal features VB"] == (NOT_MEASURED if alarmed else "—")
+    alt = result.alternatives.set_index("tool").loc["T1"]
+    assert alt["VB there"] == (NOT_MEASURED if alt["alarm"] != "no alarm" else "")
+    assert alt["vs VB ≥ 300 µm"] == ""  # no crossing to compare with
     assert sum("wear 'broken' is not a number" in g for g in result.gaps) == 9
 
 
@@ -152,8 +161,16 @@ def test_tool_without_any_usable_segment(experiment, tmp_path):
     n = int(12 * FS)
     for path in (tmp_path / "data").glob("T2_*.tdms"):
         write_round(path, np.ones(n), np.ones(n))
+    result = _study(experiment)  # T2 is skipped with the reason, T1 goes on
+    assert [(s.tool, s.chart) for s in result.skipped] == [("T2", None)]
+    assert result.skipped[0].reason.startswith("tool T2 has no usable segment for the stats "
+                                               "features")
+    assert ("T1", "stats") in result.charts and ("T2", "stats") not in result.charts
+    row = result.table.set_index("tool").loc["T2"]
+    assert row["signal features alarm"] == "skipped"
+    assert row["note"].startswith("tool T2 has no usable segment")
     with pytest.raises(DataError, match=r"tool T2 has no usable segment for the stats features"):
-        _study(experiment)
+        _study(experiment, strict=True)
 
 
 class _WarnsOnSomeSegments(SignalStatsExtractor):
@@ -181,8 +198,10 @@ def test_extractor_warnings_are_one_line_per_set_not_one_per_segment(experiment,
     table = result.features["stats"]
     n_warned = int(table["warnings"].notna().sum())
     assert 0 < n_warned < len(table)
-    assert result.warnings == [f"stats features: {n_warned} of {len(table)} segments: "
-                               "UserWarning (e.g. this segment is odd: level 7)"]
+    assert len(result.warnings) == 1  # the summary may go on to name the first file
+    assert result.warnings[0].startswith(f"stats features: {n_warned} of {len(table)} "
+                                         "segments: UserWarning (e.g. this segment is odd: "
+                                         "level 7)")
     assert any(line.startswith("Extraction warning, stats features: ")
                for line in summarize(result))
     assert load_study(tmp_path / "out").warnings == result.warnings

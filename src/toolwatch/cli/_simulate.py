@@ -8,6 +8,7 @@ from typing import Any
 import typer
 
 from toolwatch.cli._common import app, emit_json, err_console
+from toolwatch.cli._progress import stage_progress
 
 
 @app.command()
@@ -32,20 +33,18 @@ def simulate(
     """Simulate the milling run-to-failure experiment (physics-based) as TDMS files."""
     import time
 
-    from rich.progress import Progress
-
     from toolwatch.parallel import get_executor
     from toolwatch.simulate import simulate_experiment
 
     start = time.perf_counter()
     executor = get_executor("serial" if workers == 1 else "processes", n_workers=workers)
-    with executor, Progress(console=err_console, transient=True,
-                            disable=as_json or not err_console.is_terminal) as bar:
-        task = bar.add_task("simulating round cuts", total=tools * layers * rounds)
+    stage = "simulating round cuts"
+    with executor, stage_progress(err_console) as progress:
+        progress(stage, 0, tools * layers * rounds)
         manifest = simulate_experiment(
             out_dir, tools=tools, layers=layers, rounds=rounds, snapshots=snapshots,
             quick=quick, seed=seed, executor=None if workers == 1 else executor,
-            progress=lambda n: bar.advance(task, n), constant_wear_um=constant_wear,
+            progress=lambda n: progress.advance(stage, n), constant_wear_um=constant_wear,
             freeze_wear_after=freeze_wear_after)
     files = [out_dir / line.split(",")[0] for line in manifest.read_text().splitlines()[1:]]
     summary: dict[str, Any] = {"manifest": str(manifest), "files": len(files),

@@ -8,24 +8,33 @@ from typing import Any
 import typer
 
 from toolwatch._errors import FileFormatError, ToolwatchError
-from toolwatch.cli._common import app, console, emit_json, err_console
-
-
-def _study_bar(disable: bool) -> Any:
-    """A Rich progress bar on stderr and a ``progress(stage, done, total)`` feeding it."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-
-    bar = Progress("{task.description}", BarColumn(), MofNCompleteColumn(),
-                   TimeElapsedColumn(), console=err_console, transient=True,
-                   disable=disable or not err_console.is_terminal)
-    tasks: dict[str, Any] = {}
-
-    def progress(stage: str, done: int, total: int) -> None:
-        if stage not in tasks:
-            tasks[stage] = bar.add_task(stage, total=total or None)
-        bar.update(tasks[stage], completed=done, total=total or None)
-
-    return bar, progress
+from toolwatch.cli._common import (
+    AmplitudeFractionOpt,
+    AmplitudeOpt,
+    BandOpt,
+    ConfigOpt,
+    DegreeOpt,
+    DurationOpt,
+    EveryOpt,
+    FsOpt,
+    InputOpt,
+    LagsOpt,
+    LengthOpt,
+    LogOpt,
+    ModelRateOpt,
+    OrdersOpt,
+    OutputOpt,
+    ResolutionOpt,
+    ScalingOpt,
+    StatsChannelOpt,
+    StructureOpt,
+    TermsOpt,
+    app,
+    console,
+    emit_json,
+    err_console,
+)
+from toolwatch.cli._progress import stage_progress
 
 
 def _show_study(result: Any, report: Path | None, as_json: bool, compare_paper: bool) -> None:
@@ -36,32 +45,31 @@ def _show_study(result: Any, report: Path | None, as_json: bool, compare_paper: 
 
     lines = summarize(result, compare_paper=compare_paper)
     if as_json:
-        emit_json({"table_ii": result.table.to_dict(orient="records"), "summary": lines,
+        emit_json({"table_ii": result.table.to_dict(orient="records"),
+                   "alternatives": result.alternatives.to_dict(orient="records"),
+                   "skipped": [s.to_dict() for s in result.skipped], "summary": lines,
                    "gaps": result.gaps, "warnings": result.warnings,
                    "timings_s": result.timings,
                    "disk_bytes": result.config.get("disk_bytes"),
                    "out_dir": result.out_dir, "report": report})
         return
-    paper_cols = [c for c in result.table.columns
-                  if c == "tool" or c.startswith(("VB", "NOFRF alarm", "NOFRF VB",
-                                                  "signal features"))]
-    table = Table(*paper_cols, title="Table II (the paper's charts)", title_justify="left")
-    for row in result.table[paper_cols].itertuples(index=False):
+    table = Table(*map(str, result.table.columns), title="Table II (the paper's charts)",
+                  title_justify="left")
+    for row in result.table.itertuples(index=False):
         table.add_row(*map(str, row))
     console.print(table)
-    alt = result.alarms[~result.alarms["chart"].isin(["nofrf", "stats"])]
+    alt = result.alternatives
     if len(alt):
-        table = Table("tool", "chart", "alarm", "VB there (µm)", "rounds after VB ≥ limit",
-                      "ARL0 (bootstrap)", title="Other charts", title_justify="left")
-        for a in alt.itertuples(index=False):
-            arl = "" if a.arl0 != a.arl0 else f"{'≥ ' if a.arl0_censored else ''}{a.arl0:.0f}"
-            table.add_row(str(a.tool), a.label, a.alarm_round or "no alarm",
-                          "" if a.alarm_wear_um != a.alarm_wear_um else f"{a.alarm_wear_um:.1f}",
-                          "" if a.rounds_after_vb != a.rounds_after_vb
-                          else f"{a.rounds_after_vb:+.0f}", arl)
+        cols = [c for c in alt.columns if c != "note" or alt[c].astype(str).str.len().any()]
+        table = Table(*cols, title="Alternative charts", title_justify="left")
+        for row in alt[cols].itertuples(index=False):
+            table.add_row(*map(str, row))
         console.print(table)
     for line in lines:
         console.print(f"- {line}", highlight=False, soft_wrap=True)
+    for skip in result.skipped:
+        what = f"tool {skip.tool}, {skip.chart} chart" if skip.chart else f"tool {skip.tool}"
+        err_console.print(f"skipped {what}: {skip.reason}", highlight=False, soft_wrap=True)
     for note in result.notes[:3]:
         err_console.print(f"calibration: {note}", highlight=False, soft_wrap=True)
     for gap in result.gaps[:10]:
@@ -86,27 +94,57 @@ def study(
     train_where: str = typer.Option("layer <= 2", help="Condition selecting training "
                                     "segments (columns tool, layer, round, segment, wear)."),
     features: str = typer.Option("nofrf,stats", help="Feature sets, comma-separated."),
-    input_ch: str | None = typer.Option(None, "--input", help="Input (spindle) channel."),
-    output_ch: str | None = typer.Option(None, "--output", help="Output (base) channel."),
-    fs: float | None = typer.Option(None, "--fs", help="Sampling rate in Hz, if not stored."),
+    config: ConfigOpt = None,
+    band: BandOpt = None,
+    orders: OrdersOpt = None,
+    model_rate: ModelRateOpt = None,
+    amplitude: AmplitudeOpt = None,
+    amplitude_fraction: AmplitudeFractionOpt = None,
+    lags: LagsOpt = None,
+    degree: DegreeOpt = None,
+    terms: TermsOpt = None,
+    structure: StructureOpt = None,
+    log: LogOpt = None,
+    scaling: ScalingOpt = None,
+    resolution: ResolutionOpt = None,
+    duration: DurationOpt = None,
+    stats_channel: StatsChannelOpt = None,
+    length: LengthOpt = None,
+    every: EveryOpt = None,
+    input_ch: InputOpt = None,
+    output_ch: OutputOpt = None,
+    fs: FsOpt = None,
+    strict: bool = typer.Option(False, "--strict", help="Stop when a tool cannot be trained "
+                                "(default: skip it, with the reason in the table and report)."),
     workers: int = typer.Option(2, "--workers", help="Local worker processes (1: serial)."),
     no_report: bool = typer.Option(False, "--no-report", help="Skip the HTML report."),
     as_json: bool = typer.Option(False, "--json", help="Print the results as JSON."),
 ) -> None:
-    """The paper's experiment on your recordings: features, charts per tool, Table II, report."""
+    """The paper's experiment on your recordings: features, charts per tool, Table II, report.
+
+    The NOFRF features take the extractor configuration of 'toolwatch extract' (--config
+    TOML and the same flags; the model rate adapts to the recordings, a band that cannot
+    fit is refused before any extraction). Each tool's training size and condition are
+    checked from the files' lengths before any extraction; a tool that cannot be trained
+    is skipped with the reason (--strict stops instead).
+    """
+    from toolwatch.extract import config_from_cli
     from toolwatch.parallel import get_executor
     from toolwatch.report import write_report
     from toolwatch.study import run_study
 
-    if (input_ch is None) != (output_ch is None):
-        raise ToolwatchError("give both --input and --output, or neither")
-    channels = None if input_ch is None or output_ch is None else (input_ch, output_ch)
     sets = tuple(s.strip() for s in features.split(",") if s.strip())
-    bar, progress = _study_bar(as_json)
+    cfg = config_from_cli(
+        config, band=band, orders=orders, model_rate=model_rate, amplitude=amplitude,
+        amplitude_fraction=amplitude_fraction, lags=lags, degree=degree, terms=terms,
+        structure=structure, log=log, scaling=scaling, resolution=resolution,
+        duration=duration, stats_channel=stats_channel, length=length, every=every,
+        input=input_ch, output=output_ch, fs=fs)
     kind = "serial" if workers <= 1 else "processes"
-    with get_executor(kind, n_workers=max(workers, 1)) as executor, bar:
+    with get_executor(kind, n_workers=max(workers, 1)) as executor, \
+            stage_progress(err_console) as progress:
         result = run_study(manifest, out, train_where=train_where, feature_sets=sets,
-                           channels=channels, fs=fs, executor=executor, progress=progress)
+                           config=cfg, executor=executor, progress=progress, strict=strict)
     report = None if no_report else write_report(result, out)
     _show_study(result, report, as_json, compare_paper=False)
 
@@ -136,8 +174,7 @@ def demo(
     for folder, option in ((out, "--out"), (cache, "--cache")):
         if folder.exists() and not folder.is_dir():
             raise FileFormatError(f"{folder} is a file; give a folder for {option}")
-    bar, progress = _study_bar(as_json)
-    with bar:
+    with stage_progress(err_console) as progress:
         result = run_demo(out, quick=quick, cache_dir=cache, tools=tools, n_workers=workers,
                           progress=progress, constant_wear_um=constant_wear,
                           freeze_wear_after=freeze_wear_after)
@@ -187,9 +224,9 @@ def replicate(
         raise FileFormatError(f"{out} is a file; give a folder for --out")
     if workers < 1:
         raise ToolwatchError(f"--workers must be at least 1, got {workers}")
-    bar, progress = _study_bar(as_json)
     kind = "serial" if workers == 1 else "processes"
-    with get_executor(kind, n_workers=workers) as executor, bar:
+    with get_executor(kind, n_workers=workers) as executor, \
+            stage_progress(err_console) as progress:
         doc = run_replication(seeds=seeds, tools=tools, quick=quick, out_dir=out,
                               executor=executor, grid=not no_grid, progress=progress)
     if as_json:

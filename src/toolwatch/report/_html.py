@@ -13,7 +13,9 @@ import pandas as pd
 
 from toolwatch.study import (
     PAPER_TABLE_II,
+    Skipped,
     StudyResult,
+    alternatives_table,
     disk_usage,
     load_study,
     paper_table_ii,
@@ -77,6 +79,18 @@ def _paper_comparison(result: StudyResult) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _drop_empty(frame: pd.DataFrame, column: str) -> pd.DataFrame:
+    """``frame`` without ``column`` when no row has anything in it."""
+    if column in frame.columns and not frame[column].astype(str).str.len().any():
+        return frame.drop(columns=[column])
+    return frame
+
+
+def _skip_line(s: Skipped) -> str:
+    what = f"tool {s.tool}, {s.chart} chart" if s.chart else f"tool {s.tool}"
+    return f"{what}: {s.reason}"
+
+
 def write_report(result: StudyResult, out_dir: str | Path | None = None,
                  *, compare_paper: bool | None = None) -> Path:
     """Draw the figures and write ``report.html`` (figures inlined as base64 PNG).
@@ -114,9 +128,25 @@ def write_report(result: StudyResult, out_dir: str | Path | None = None,
         f"<li>{html.escape(s)}</li>" for s in summarize(result, compare_paper=compare_paper))
         + "</ul>")
     parts.append("<h2>Table II</h2><p>Per tool: the first round cut where the measured flank "
-                 "wear VB reaches the threshold, and for each chart the round cut of the "
-                 "alarm with the wear measured there. ARL0: in-control average run length "
-                 "estimated by the monitor (points).</p>" + _table_html(result.table))
+                 "wear VB reaches the threshold, and for the paper's two charts the round "
+                 "cut of the alarm with the wear measured there. ARL0: in-control average "
+                 "run length estimated by the monitor (points).</p>" + _table_html(result.table))
+    if result.alternatives.columns.empty:  # a result built by hand: derive the table
+        result.alternatives = alternatives_table(
+            result.alarms, result.manifest, result.config.get("charts", {}),
+            float(result.config.get("wear_threshold_um", 300.0)), skipped=result.skipped)
+    if len(result.alternatives):
+        parts.append("<h2>Alternative charts</h2><p>The same data on the better-calibrated "
+                     "charts, one row per tool and chart; the last but one column says how "
+                     "many round cuts before (early) or after (late) the wear reached the "
+                     "threshold each alarm came.</p>" + _table_html(
+                         _drop_empty(result.alternatives, "note")))
+    if result.skipped:
+        parts.append("<h2>Tools skipped</h2><p>What the study could not train, and why; "
+                     "the rest of the study ran without it (<code>--strict</code> stops "
+                     "instead).</p><ul>" + "".join(
+                         f"<li>{html.escape(_skip_line(s))}</li>" for s in result.skipped)
+                     + "</ul>")
     if compare_paper:
         parts.append("<h2>Compared with the paper</h2><p>The paper's Table II (real TC4 "
                      "milling data) next to this run. The demo runs on simulated data, so "

@@ -7,6 +7,8 @@ run_demo           -- simulate the paper's experiment (cached) and run the study
 summarize          -- sentences saying what the method did, computed from a result
 StudyResult        -- everything a study computed (tables, charts, timings, versions)
 ChartTrace         -- one chart over one tool's life, training then monitoring
+Skipped            -- a tool (or chart) the study could not train, with the reason
+check_tools        -- before extraction: the tools that cannot be trained, and why
 load_study         -- read saved results back (``toolwatch report`` uses it)
 save_study         -- write results to a folder
 software_versions  -- Python and library versions, for the report
@@ -14,7 +16,9 @@ software_versions  -- Python and library versions, for the report
 Manifest and Table II
 ---------------------
 read_manifest      -- read and check the CSV listing file, tool, layer, round, wear_um
-table_ii           -- Table II: wear-threshold round, alarm round and wear per chart
+table_ii           -- Table II: wear-threshold round, alarm round and wear, paper's charts
+alternatives_table -- the alternative charts' alarms, one row per tool and chart
+when_text          -- a signed round-cut distance in words ("4 round cuts late")
 paper_table_ii     -- the paper's Table II in the same layout
 paper_tool         -- the paper's name of a tool ("1" -> "T1")
 alarm_rows         -- one numeric row per tool and chart (alarm, wear, rounds after VB)
@@ -64,6 +68,7 @@ from toolwatch.study._measures import (
     round_scatter,
     wear_summary,
 )
+from toolwatch.study._plan import check_tools
 from toolwatch.study._replicate import (
     NULL_WEAR_UM,
     REPLICATE_SCALES,
@@ -87,11 +92,13 @@ from toolwatch.study._table import (
     NOT_MEASURED,
     PAPER_TABLE_II,
     alarm_rows,
+    alternatives_table,
     paper_table_ii,
     paper_tool,
     table_ii,
+    when_text,
 )
-from toolwatch.study._types import ChartTrace
+from toolwatch.study._types import ChartTrace, Skipped
 
 __all__ = [
     "NULL_WEAR_UM", "REPLICATE_SCALES", "ChannelRmsExtractor", "HarmonicAmplitudeExtractor",
@@ -102,5 +109,5 @@ __all__ = [
     "PAPER_TABLE_II", "ChartTrace", "StudyResult", "alarm_rows", "default_extractors",
     "disk_usage", "extract_features", "load_study", "paper_table_ii", "paper_tool", "read_manifest",
     "round_label", "run_demo", "run_study", "save_study", "software_versions", "summarize",
-    "table_ii",
+    "table_ii", "Skipped", "alternatives_table", "check_tools", "when_text",
 ]

@@ -14,6 +14,7 @@ import pandas as pd
 
 from toolwatch._errors import ToolwatchError
 from toolwatch.study._run import StudyResult, run_study
+from toolwatch.study._spawn import pool_errors, refuse_in_spawned_import
 from toolwatch.study._table import PAPER_TABLE_II, paper_tool
 
 logger = logging.getLogger(__name__)
@@ -87,6 +88,7 @@ def run_demo(
     from toolwatch.parallel import get_executor
     from toolwatch.simulate import simulate_experiment
 
+    refuse_in_spawned_import("run_demo")
     scale = dict(DEMO_SCALES["quick" if quick else "full"])
     if tools is not None:
         scale["tools"] = tools
@@ -103,11 +105,14 @@ def run_demo(
             if progress is not None:
                 progress("simulate", done[0], n_rounds)
 
-        manifest = simulate_experiment(cache, tools=scale["tools"], layers=scale["layers"],
-                                       rounds=scale["rounds"], snapshots=scale["snapshots"],
-                                       quick=quick, executor=executor, progress=_simulated,
-                                       constant_wear_um=constant_wear_um,
-                                       freeze_wear_after=freeze_wear_after)
+        if progress is not None:
+            progress("simulate", 0, n_rounds)
+        with pool_errors("run_demo"):
+            manifest = simulate_experiment(
+                cache, tools=scale["tools"], layers=scale["layers"], rounds=scale["rounds"],
+                snapshots=scale["snapshots"], quick=quick, executor=executor,
+                progress=_simulated, constant_wear_um=constant_wear_um,
+                freeze_wear_after=freeze_wear_after)
         simulate_s = time.perf_counter() - t0
         # the simulator writes the snapshots back to back: cut them where they join
         length = QUICK_SNAPSHOT_S if quick else 1.0
@@ -176,7 +181,14 @@ def _when(rounds_after: float) -> str:
     if n == 0:
         return "in the round cut where VB reached the threshold"
     unit = "round cut" if n == 1 else "round cuts"
-    return f"{n} {unit} {'before' if rounds_after < 0 else 'after'} VB reached the threshold"
+    side = "early, before" if rounds_after < 0 else "late, after"
+    return f"{n} {unit} {side} VB reached the threshold"
+
+
+def _rank(rounds_after: float) -> tuple[float, int]:
+    """Sort key of an alarm: nearer the crossing first; at the same distance an early (or
+    on-time) alarm before a late one, which let the worn tool cut on."""
+    return abs(rounds_after), int(rounds_after > 0)
 
 
 def summarize(result: StudyResult, *, compare_paper: bool = False) -> list[str]:
@@ -200,21 +212,23 @@ def summarize(result: StudyResult, *, compare_paper: bool = False) -> list[str]:
         vb = per.loc["nofrf", "vb_round"]
         parts = [f"{tool}: VB reached {threshold:g} µm at {vb}." if vb.startswith("L")
                  else f"{tool}: VB {vb} ({threshold:g} µm)."]
-        dist = {}
+        dist: dict[str, tuple[float, int] | None] = {}
+        signed: dict[str, float] = {}
         for chart, name in (("nofrf", "NOFRF"), ("stats", "signal-feature")):
             a = per.loc[chart]
             if not isinstance(a["alarm_round"], str) or not a["alarm_round"]:
                 parts.append(f"The {name} chart never alarmed.")
-                dist[chart] = np.inf
+                dist[chart] = (np.inf, 1)
                 continue
             wear = ("wear not measured there" if pd.isna(a["alarm_wear_um"])
                     else f"VB {a['alarm_wear_um']:.1f} µm")
             where = f"The {name} chart alarmed at {a['alarm_round']} ({wear})"
             if not pd.isna(a["rounds_after_vb"]):
                 where += f", {_when(a['rounds_after_vb'])}"
-                dist[chart] = abs(float(a["rounds_after_vb"]))
+                signed[chart] = float(a["rounds_after_vb"])
+                dist[chart] = _rank(signed[chart])
             else:
-                dist[chart] = np.nan
+                dist[chart] = None
             if a["alarm_round"] == a["first_monitor_round"]:
                 where += ", in the very first monitored round cut"
             parts.append(where + ".")
@@ -237,19 +251,28 @@ def summarize(result: StudyResult, *, compare_paper: bool = False) -> list[str]:
             ours_vb = per.loc["nofrf", "vb_round"]
             if ours_vb.startswith("L") and ours_vb != p_vb:
                 parts.append(f"(The paper's {paper} reached 300 µm at {p_vb}.)")
-        if not (np.isnan(dist["nofrf"]) or np.isnan(dist["stats"])):
-            if dist["nofrf"] < dist["stats"]:
+        d_n, d_s = dist["nofrf"], dist["stats"]
+        if d_n is not None and d_s is not None:
+            same = d_n[0] == d_s[0] and np.isfinite(d_n[0])
+            if d_n < d_s:
                 closer["nofrf"] += 1
-                parts.append("The NOFRF alarm came closer to the wear threshold, as in the "
-                             "paper.")
-            elif dist["nofrf"] > dist["stats"]:
+                parts.append(
+                    "Both alarms came as far from the wear threshold, the NOFRF one early "
+                    "and the signal-feature one late: the NOFRF alarm is the better one, as "
+                    "in the paper." if same else
+                    "The NOFRF alarm came closer to the wear threshold, as in the paper.")
+            elif d_n > d_s:
                 closer["stats"] += 1
-                parts.append("Here the NOFRF features did worse than the signal features: "
-                             "their alarm came further from the wear threshold, unlike the "
-                             "paper.")
+                parts.append(
+                    "Both alarms came as far from the wear threshold, the signal-feature one "
+                    "early and the NOFRF one late: here the NOFRF features did worse, unlike "
+                    "the paper." if same else
+                    "Here the NOFRF features did worse than the signal features: their "
+                    "alarm came further from the wear threshold, unlike the paper.")
             else:
                 closer["tie"] += 1
-                parts.append("Both alarms are equally far from the wear threshold.")
+                parts.append("Both alarms came equally far from the wear threshold, on the "
+                             "same side of it.")
         lines.append(" ".join(parts))
     n = sum(closer.values())
     if n:
@@ -259,6 +282,9 @@ def summarize(result: StudyResult, *, compare_paper: bool = False) -> list[str]:
                      "all 3).")
     lines.extend(_mean_lead(alarms, compare_paper))
     lines.extend(_alternatives(alarms))
+    for s in result.skipped:
+        what = f"The {s.chart} chart of tool {s.tool}" if s.chart else f"Tool {s.tool}"
+        lines.append(f"{what} was skipped: {s.reason}.")
     notes = result.notes
     if notes:
         n_charts = len({n.split(" chart:")[0] for n in notes})
@@ -281,28 +307,36 @@ def paper_lead() -> dict[str, float]:
 
 
 def _mean_lead(alarms: pd.DataFrame, compare_paper: bool) -> list[str]:
-    """How early the alarms came on average, and (demo) against the paper's."""
+    """How early or late the alarms came, early and late ones counted apart, and (demo)
+    against the paper's (whose alarms all came early)."""
     lines = []
     paper = paper_lead()
     for chart, name in (("nofrf", "NOFRF"), ("stats", "signal-feature")):
         sel = alarms[alarms["chart"] == chart]
-        lead = -sel["rounds_after_vb"].dropna()
+        after = sel["rounds_after_vb"].dropna().astype(float)
         missed = int(sel["alarm_round"].isin(["", None]).sum())
-        if lead.empty:
+        if after.empty:
             continue
-        mean = float(lead.mean())
-        when = "before" if mean >= 0 else "after"
-        text = (f"{name[0].upper()}{name[1:]} alarms came on average {abs(mean):.1f} round "
-                f"cuts {when} VB reached the threshold ({len(lead)} tools")
-        text += f"; {missed} tool(s) without an alarm)" if missed else ")"
+        early, late, on_time = -after[after < 0], after[after > 0], int((after == 0).sum())
+        parts = []
+        if len(early):
+            parts.append(f"{len(early)} early (on average {early.mean():.1f} round cuts "
+                         "before VB reached the threshold)")
+        if on_time:
+            parts.append(f"{on_time} in the round cut where it did")
+        if len(late):
+            parts.append(f"{len(late)} late (on average {late.mean():.1f} round cuts after)")
+        text = f"{name[0].upper()}{name[1:]} alarms: " + ", ".join(parts)
+        text += f"; {missed} tool(s) without an alarm" if missed else ""
         if compare_paper:
-            text += f"; in the paper's Table II, {paper[chart]:.1f} before"
+            mean = float(-after.mean())
+            text += f"; in the paper's Table II all came early, {paper[chart]:.1f} before"
             if chart == "nofrf" and mean > paper[chart] + 1:
                 text += (": on this data the NOFRF features did worse than the paper "
                          "reports, alarming far earlier than the wear warranted")
             elif chart == "nofrf" and mean < paper[chart] - 1:
                 text += (": on this data the NOFRF alarms came later than the paper's"
-                         + (", after the wear had passed the threshold" if mean < 0 else ""))
+                         + (", after the wear had passed the threshold" if len(late) else ""))
         lines.append(text + ".")
     return lines
 

@@ -32,6 +32,26 @@ def extraction_config(length: float, every: float, channels: Sequence[str] | Non
             "length": float(length), "every": float(every)}
 
 
+def study_extractors(config: Any, feature_sets: Sequence[str], files: Sequence[str]
+                     ) -> dict[str, FeatureExtractor]:
+    """The study's extractors from one :class:`toolwatch.extract.ExtractConfig`.
+
+    ``nofrf``: the configuration's NOFRF extractor, its model rate chosen for the lowest
+    sampling rate among ``files`` (a band that cannot fit is a one-line
+    :class:`DataError` here, before any extraction); ``stats``: the 8 statistics of its
+    ``stats_channel``. Other names are left out (the study then names them unknown).
+    """
+    from toolwatch.features import SignalStatsExtractor
+
+    out: dict[str, FeatureExtractor] = {}
+    if "nofrf" in feature_sets:
+        nofrf = config if config.features == "nofrf" else config.updated(features="nofrf")
+        out["nofrf"] = nofrf.extractor_for_files(list(files))
+    if "stats" in feature_sets:
+        out["stats"] = SignalStatsExtractor(channel=config.stats_channel)
+    return out
+
+
 def extract_features(
     manifest: pd.DataFrame,
     extractors: Mapping[str, FeatureExtractor],

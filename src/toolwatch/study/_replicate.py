@@ -23,6 +23,7 @@ from toolwatch.parallel import SerialExecutor
 from toolwatch.study._lifecharts import GRID, QUICK_GRID, ChartJob, run_life_charts
 from toolwatch.study._lives import Life, LifeJob, fingerprint, life_config, life_done, run_life
 from toolwatch.study._measures import null_summary, wear_summary
+from toolwatch.study._spawn import pool_errors, refuse_in_spawned_import
 
 logger = logging.getLogger(__name__)
 
@@ -164,6 +165,7 @@ def replicate(
     base = MillingConfig() if config is None else config
     if quick:
         base = base.replace(snapshot_s=scale["snapshot_s"])
+    refuse_in_spawned_import("replicate")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     ex = executor if executor is not None else SerialExecutor()
@@ -179,10 +181,13 @@ def replicate(
         else:
             jobs.append(LifeJob(life, cfg, scale["snapshots"], extractors, str(folder), key))
     done_docs = []
-    for doc in ex.map(run_life, jobs):
-        done_docs.append(doc)
-        if progress is not None:
-            progress("lives", len(done_docs), len(jobs))
+    if progress is not None:
+        progress("lives", 0, len(jobs))
+    with pool_errors("replicate"):
+        for doc in ex.map(run_life, jobs):
+            done_docs.append(doc)
+            if progress is not None:
+                progress("lives", len(done_docs), len(jobs))
     timings["lives"] = time.perf_counter() - t0
     life_info = {d["life"]: d for d in done_docs}
     for name in reused:
@@ -203,6 +208,8 @@ def replicate(
                   for life in lives]
     outcomes, grid_rows, scatter, notes = [], [], [], []
     chart_cpu: dict[str, float] = {}
+    if progress is not None:
+        progress("charts", 0, len(chart_jobs))
     for i, res in enumerate(ex.map(run_life_charts, chart_jobs), start=1):
         chart_cpu[chart_jobs[i - 1].life.name] = float(res["cpu_s"])
         outcomes += res["outcomes"]

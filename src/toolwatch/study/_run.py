@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import logging
-import platform
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from importlib import metadata
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,16 +14,22 @@ import numpy as np
 import pandas as pd
 
 from toolwatch._errors import DataError, ToolwatchError
-from toolwatch.features import FeatureExtractor, read_features, write_features
+from toolwatch.features import FeatureExtractor
 from toolwatch.parallel import SerialExecutor
-from toolwatch.study._extract import META_COLUMNS, extract_features, extraction_config
+from toolwatch.study._extract import (
+    META_COLUMNS,
+    extract_features,
+    extraction_config,
+    study_extractors,
+)
 from toolwatch.study._manifest import read_manifest
-from toolwatch.study._table import alarm_rows, table_ii
-from toolwatch.study._types import ChartTrace
+from toolwatch.study._persist import FORMAT, load_study, save_study, software_versions
+from toolwatch.study._plan import check_tools
+from toolwatch.study._spawn import pool_errors, refuse_in_spawned_import
+from toolwatch.study._table import alarm_rows, alternatives_table, table_ii
+from toolwatch.study._types import ChartTrace, Skipped, StudyResult
 
 logger = logging.getLogger(__name__)
-
-FORMAT = "toolwatch.study/1"
 
 #: The paper's chart (Sec. III.B): PCA to 99 % variance, moving window w = 20, KDE limit
 #: at the 0.1 % significance level (Eq. 16), alarm on 7 successive points above it.
@@ -37,87 +40,38 @@ PAPER_CHART: dict[str, Any] = {"chart": "t2", "n_components": 0.99, "window": 20
 _ARL = {"arl": True, "arl_reps": 30}
 
 #: Charts run per tool. ``features`` names the feature set; ``label`` is the report's name;
-#: ``table`` says whether the chart has columns in Table II; the rest goes to Monitor.
+#: ``table`` says where the chart's alarm is tabulated: ``"paper"`` (Table II, the paper's
+#: two charts), ``"alternatives"`` (the alternatives table), False (neither; True means
+#: ``"paper"`` for the charts named ``nofrf`` and ``stats``, else ``"alternatives"``); the
+#: rest goes to Monitor.
 DEFAULT_CHARTS: dict[str, dict[str, Any]] = {
-    "nofrf": {"features": "nofrf", "label": "NOFRF", "table": True,
+    "nofrf": {"features": "nofrf", "label": "NOFRF", "table": "paper",
               **PAPER_CHART, "pca": True, **_ARL},
-    "stats": {"features": "stats", "label": "signal features", "table": True,
+    "stats": {"features": "stats", "label": "signal features", "table": "paper",
               **PAPER_CHART, "pca": False, **_ARL},
     "nofrf_window1": {"features": "nofrf", "label": "NOFRF, no moving window", "table": False,
                       **PAPER_CHART, "pca": True, "window": 1, "arl": False},
-    "nofrf_mewma": {"features": "nofrf", "label": "NOFRF MEWMA", "table": True,
+    "nofrf_mewma": {"features": "nofrf", "label": "NOFRF MEWMA", "table": "alternatives",
                     **PAPER_CHART, "pca": True, "chart": "mewma", **_ARL},
-    "stats_mewma": {"features": "stats", "label": "signal MEWMA", "table": True,
+    "stats_mewma": {"features": "stats", "label": "signal MEWMA", "table": "alternatives",
                     **PAPER_CHART, "pca": False, "chart": "mewma", **_ARL},
-    "nofrf_bootstrap": {"features": "nofrf", "label": "NOFRF bootstrap UCL", "table": True,
-                        **PAPER_CHART, "pca": True, "limit": "bootstrap", **_ARL},
-    "stats_bootstrap": {"features": "stats", "label": "signal bootstrap UCL", "table": True,
-                        **PAPER_CHART, "pca": False, "limit": "bootstrap", **_ARL},
+    "nofrf_bootstrap": {"features": "nofrf", "label": "NOFRF bootstrap UCL",
+                        "table": "alternatives", **PAPER_CHART, "pca": True,
+                        "limit": "bootstrap", **_ARL},
+    "stats_bootstrap": {"features": "stats", "label": "signal bootstrap UCL",
+                        "table": "alternatives", **PAPER_CHART, "pca": False,
+                        "limit": "bootstrap", **_ARL},
     # Eq. 15 with the subgroup-size scaling: the growing-window points no longer dominate
     # the KDE limit (docs/monitoring.md, "calibration")
-    "nofrf_subgroup": {"features": "nofrf", "label": "NOFRF subgroup-scaled T²", "table": True,
-                       **PAPER_CHART, "pca": True, "scale": "subgroup", **_ARL},
+    "nofrf_subgroup": {"features": "nofrf", "label": "NOFRF subgroup-scaled T²",
+                       "table": "alternatives", **PAPER_CHART, "pca": True,
+                       "scale": "subgroup", **_ARL},
     "stats_subgroup": {"features": "stats", "label": "signal subgroup-scaled T²",
-                       "table": True, **PAPER_CHART, "pca": False, "scale": "subgroup",
-                       **_ARL},
+                       "table": "alternatives", **PAPER_CHART, "pca": False,
+                       "scale": "subgroup", **_ARL},
 }
 
 _CHART_KEYS = ("features", "label", "table")
-
-
-@dataclass
-class StudyResult:
-    """Everything the study computed; :func:`load_study` reads it back from ``out_dir``.
-
-    Attributes
-    ----------
-    manifest : DataFrame
-        The round cuts (file, tool, layer, round, wear_um).
-    features : dict of str to DataFrame
-        Feature table per feature set (one row per usable segment).
-    charts : dict of (tool, chart) to ChartTrace
-        Every chart of every tool.
-    table : DataFrame
-        Table II (see :func:`table_ii`).
-    alarms : DataFrame
-        One row per tool and chart: alarm round, wear there, rounds before or after the
-        wear reached the threshold.
-    gaps : list of str
-        Problems worked around (round cuts without usable segments, wear not measured).
-    timings : dict of str to float
-        Seconds per stage.
-    warnings : list of str
-        What the feature extractors warned about, one line per feature set and warning
-        category with the number of segments concerned (e.g. NOFRFs from a Volterra
-        series that does not converge); each segment's own warnings are in the feature
-        tables' ``warnings`` column.
-    config : dict
-        The configuration that produced the result.
-    versions : dict of str to str
-        Python and library versions.
-    """
-
-    manifest: pd.DataFrame
-    features: dict[str, pd.DataFrame]
-    charts: dict[tuple[str, str], ChartTrace]
-    table: pd.DataFrame
-    alarms: pd.DataFrame
-    gaps: list[str] = field(default_factory=list)
-    timings: dict[str, float] = field(default_factory=dict)
-    config: dict[str, Any] = field(default_factory=dict)
-    versions: dict[str, str] = field(default_factory=dict)
-    out_dir: Path | None = None
-    warnings: list[str] = field(default_factory=list)
-
-    @property
-    def tools(self) -> list[str]:
-        """The tools, in manifest order."""
-        return list(dict.fromkeys(self.manifest["tool"].astype(str)))
-
-    @property
-    def notes(self) -> list[str]:
-        """The monitors' calibration warnings, chart by chart."""
-        return [note for trace in self.charts.values() for note in trace.notes]
 
 
 def default_extractors() -> dict[str, FeatureExtractor]:
@@ -136,12 +90,14 @@ def run_study(
     extractors: Mapping[str, FeatureExtractor] | None = None,
     charts: Mapping[str, Mapping[str, Any]] | None = None,
     wear_threshold: float = 300.0,
-    length: float = 1.0,
-    every: float = 5.0,
+    length: float | None = None,
+    every: float | None = None,
     channels: Sequence[str] | None = None,
     fs: float | None = None,
     executor: Any = None,
     progress: Callable[[str, int, int], None] | None = None,
+    strict: bool = False,
+    config: Any = None,
 ) -> StudyResult:
     """Run the paper's experiment on a manifest of round-cut recordings.
 
@@ -166,20 +122,32 @@ def run_study(
     feature_sets : sequence of str
         Which feature sets to compute; charts on other sets are skipped.
     extractors : mapping, optional
-        Feature set name -> extractor; default :func:`default_extractors`.
+        Feature set name -> extractor; default: those of ``config``, else
+        :func:`default_extractors`.
     charts : mapping, optional
         Chart name -> ``{"features": set, "label": str, "table": bool, **Monitor
         parameters}``; default :data:`DEFAULT_CHARTS`.
     wear_threshold : float
         Flank wear VB (µm) taken as the end of tool life (paper: 300 µm).
-    length, every : float
-        Snapshot length and spacing in seconds.
+    length, every : float, optional
+        Snapshot length and spacing in seconds; default ``config``'s, else 1 and 5.
     channels, fs : optional
-        Passed to :func:`toolwatch.io.read`.
+        Passed to :func:`toolwatch.io.read`; default ``config``'s.
     executor : toolwatch.parallel.Executor, optional
         Runs the feature extraction; serial by default.
     progress : callable, optional
-        ``progress(stage, done, total)`` after each unit of work.
+        ``progress(stage, done, total)``: once with ``done = 0`` when a stage starts (so
+        its total is known at once), then after each unit of work.
+    config : toolwatch.extract.ExtractConfig, optional
+        The extractor configuration (the same object as ``toolwatch extract --config``
+        and its flags): the NOFRF extractor (band, orders, model rate adapted to the
+        recordings, lags, ...), the statistics' channel, the snapshots and the channels.
+    strict : bool
+        Stop at the first tool that cannot be trained. By default such a tool (too few
+        training segments, a ``train_where`` selecting none or all of its segments, no
+        usable segment) is left out with the reason in ``StudyResult.skipped``, Table II
+        and the report; the training size and condition are checked per tool from the
+        files' lengths *before* any extraction.
 
     Returns
     -------
@@ -188,9 +156,20 @@ def run_study(
     Raises
     ------
     ToolwatchError
-        Bad manifest, a ``train_where`` that is not a condition on those columns or that
-        selects no (or every) segment of a tool, or a chart the monitor rejects.
+        Bad manifest, a ``train_where`` that is not a condition on those columns, no tool
+        that can be trained (or, ``strict``, one that cannot), or worker processes that
+        stopped (e.g. a script without an ``if __name__ == "__main__":`` guard).
+
+    Notes
+    -----
+    With a process executor (``toolwatch.parallel.get_executor("processes")``) the
+    workers start by spawn and import the calling script again: call ``run_study``
+    under ``if __name__ == "__main__":``. Without the guard, the workers stop with one
+    line saying so and ``run_study`` raises a :class:`ToolwatchError` with the fix,
+    instead of ``BrokenProcessPool``. Without an executor the study runs serially and
+    needs no guard.
     """
+    refuse_in_spawned_import("run_study")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     gaps: list[str]
@@ -200,7 +179,16 @@ def run_study(
     else:
         source = str(manifest)
         table, gaps = read_manifest(manifest)
+    if config is not None:
+        length = config.length if length is None else length
+        every = config.every if every is None else every
+        channels = config.channels if channels is None else channels
+        fs = config.fs if fs is None else fs
+    length = 1.0 if length is None else float(length)
+    every = 5.0 if every is None else float(every)
     all_extractors = dict(extractors) if extractors is not None else None
+    if all_extractors is None and config is not None:
+        all_extractors = study_extractors(config, feature_sets, list(table["file"]))
     if all_extractors is None:
         all_extractors = default_extractors()
     unknown = [s for s in feature_sets if s not in all_extractors]
@@ -211,44 +199,99 @@ def run_study(
     chart_specs = {name: dict(spec) for name, spec in (charts or DEFAULT_CHARTS).items()
                    if spec["features"] in chosen}
     _check_train_where(train_where, table)
+    skipped = check_tools(table, train_where, chart_specs, chosen, length=length,
+                          every=every, channels=channels, fs=fs, strict=strict)
+    left_out = {s.tool for s in skipped if s.chart is None}
+    work = table[~table["tool"].astype(str).isin(left_out)].reset_index(drop=True)
     timings["manifest"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    features, extract_gaps, extract_seconds, warned = extract_features(
-        table, chosen, work_dir=out_dir, length=length, every=every, channels=channels,
-        fs=fs, executor=executor, progress=progress)
-    gaps = gaps + extract_gaps
-    timings.update(extract_seconds)
-
-    t0 = time.perf_counter()
-    tools = list(dict.fromkeys(table["tool"]))
-    tasks = [_chart_task(tool, name, spec, features[spec["features"]], train_where)
-             for tool in tools for name, spec in chart_specs.items()]
-    ex = executor if executor is not None else SerialExecutor()
-    traces: dict[tuple[str, str], ChartTrace] = {}
-    for trace in ex.map(run_chart, tasks):
-        traces[(trace.tool, trace.chart)] = trace
-        if progress is not None:
-            progress("charts", len(traces), len(tasks))
-    timings["charts"] = time.perf_counter() - t0
+    with pool_errors("run_study"):
+        features, extract_gaps, extract_seconds, warned = extract_features(
+            work, chosen, work_dir=out_dir, length=length, every=every, channels=channels,
+            fs=fs, executor=executor, progress=progress, train_where=train_where)
+        gaps = gaps + extract_gaps
+        timings.update(extract_seconds)
+        t0 = time.perf_counter()
+        traces = _run_charts(work, chart_specs, features, train_where, skipped, strict,
+                             executor, progress)
+        timings["charts"] = time.perf_counter() - t0
+    skipped = _merge_skips(skipped, chart_specs)
+    if not traces:
+        raise DataError(f"no tool can be trained: {skipped[0].reason}"
+                        + (f" (and {len(skipped) - 1} more problem(s))" if len(skipped) > 1
+                           else ""))
 
     config = {"format": FORMAT, "manifest": source, "train_where": train_where,
               "feature_sets": list(feature_sets), "wear_threshold_um": wear_threshold,
               "extraction": extraction_config(length, every, channels, fs),
               "extractors": {name: ex.to_config() for name, ex in chosen.items()},
-              "charts": chart_specs,
+              "charts": chart_specs, "strict": strict,
               "executor": type(executor).__name__ if executor is not None else "serial"}
     alarms = alarm_rows(traces, table, chart_specs, wear_threshold)
-    result = StudyResult(manifest=table, features=features, charts=traces,
-                         table=table_ii(alarms, table, chart_specs, wear_threshold),
-                         alarms=alarms, gaps=gaps, timings=timings, config=config,
-                         versions=software_versions(), warnings=warned)
+    result = StudyResult(
+        manifest=table, features=features, charts=traces,
+        table=table_ii(alarms, table, chart_specs, wear_threshold, skipped=skipped),
+        alarms=alarms, gaps=gaps, timings=timings, config=config,
+        versions=software_versions(), warnings=warned, skipped=skipped,
+        alternatives=alternatives_table(alarms, table, chart_specs, wear_threshold,
+                                        skipped=skipped))
     if out_dir is not None:
         t0 = time.perf_counter()
         save_study(result, out_dir)
         result.timings["save"] = time.perf_counter() - t0
         save_study(result, out_dir, tables=False)
     return result
+
+
+def _run_charts(
+    manifest: pd.DataFrame, chart_specs: Mapping[str, Mapping[str, Any]],
+    features: Mapping[str, pd.DataFrame], train_where: str, skipped: list[Skipped],
+    strict: bool, executor: Any, progress: Callable[[str, int, int], None] | None,
+) -> dict[tuple[str, str], ChartTrace]:
+    """Fit and score every chart of every tool; what cannot be trained joins ``skipped``."""
+    done = {(s.tool, s.chart) for s in skipped}
+    tasks = []
+    for tool in dict.fromkeys(manifest["tool"].astype(str)):
+        for name, spec in chart_specs.items():
+            if (tool, name) in done:
+                continue
+            try:
+                tasks.append(_chart_task(tool, name, spec, features[spec["features"]],
+                                         train_where))
+            except DataError as exc:
+                if strict:
+                    raise
+                skipped.append(Skipped(tool, str(exc), name))
+    if progress is not None:
+        progress("charts", 0, len(tasks))
+    ex = executor if executor is not None else SerialExecutor()
+    traces: dict[tuple[str, str], ChartTrace] = {}
+    for n, out in enumerate(ex.map(_chart_or_skip, tasks), 1):
+        if isinstance(out, Skipped):
+            if strict:
+                raise DataError(out.reason)
+            skipped.append(out)
+        else:
+            traces[(out.tool, out.chart)] = out
+        if progress is not None:
+            progress("charts", n, len(tasks))
+    return traces
+
+
+def _merge_skips(skipped: list[Skipped], chart_specs: Mapping[str, Any]) -> list[Skipped]:
+    """One entry for a tool none of whose charts could be trained, else one per chart."""
+    out: list[Skipped] = [s for s in skipped if s.chart is None]
+    whole = {s.tool for s in out}
+    per_tool: dict[str, list[Skipped]] = {}
+    for s in skipped:
+        if s.chart is not None and s.tool not in whole:
+            per_tool.setdefault(s.tool, []).append(s)
+    for tool, items in per_tool.items():
+        if {s.chart for s in items} >= set(chart_specs):
+            out.append(Skipped(tool, items[0].reason))
+        else:
+            out.extend(items)
+    return out
 
 
 def _check_train_where(train_where: str, manifest: pd.DataFrame) -> None:
@@ -347,113 +390,14 @@ def run_chart(task: ChartTask) -> ChartTrace:
                       None if arl0 is None else float(arl0), notes, censored)
 
 
-def software_versions() -> dict[str, str]:
-    """Versions of Python and of the libraries the study's numbers depend on."""
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("toolwatch", "numpy", "scipy", "pandas", "scikit-learn", "numba",
-                 "matplotlib", "pyarrow", "npTDMS"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = "not installed"
-    return out
-
-
-def save_study(result: StudyResult, out_dir: str | Path, *, tables: bool = True) -> Path:
-    """Write a study's results to ``out_dir`` (the inverse of :func:`load_study`).
-
-    Files: ``features_<set>.parquet``, ``charts.parquet`` (every chart point),
-    ``table_ii.csv``, ``alarms.csv``, ``manifest.csv`` and ``study.json``
-    (configuration, timings, versions, gaps, alarm points). ``tables=False`` rewrites
-    only ``study.json``.
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    if tables:
-        for name, frame in result.features.items():
-            feats = frame.drop(columns=list(META_COLUMNS))
-            write_features(out / f"features_{name}.parquet", frame[list(META_COLUMNS)],
-                           feats.to_numpy(dtype=float), list(feats.columns),
-                           result.config["extractors"].get(name),
-                           extraction=result.config["extraction"])
-        chart_rows = [trace.rows.assign(tool=trace.tool, chart=trace.chart,
-                                        features=trace.features)
-                      for trace in result.charts.values()]
-        if chart_rows:
-            pd.concat(chart_rows, ignore_index=True).to_parquet(out / "charts.parquet",
-                                                                index=False)
-        result.table.to_csv(out / "table_ii.csv", index=False)
-        result.alarms.to_csv(out / "alarms.csv", index=False)
-        result.manifest.to_csv(out / "manifest.csv", index=False)
-    doc = {"format": FORMAT, "config": result.config, "timings": result.timings,
-           "versions": result.versions, "gaps": result.gaps, "warnings": result.warnings,
-           "charts": [{"tool": t.tool, "chart": t.chart, "features": t.features,
-                       "alarm": t.alarm, "arl0": t.arl0, "arl0_censored": t.arl0_censored,
-                       "notes": t.notes}
-                      for t in result.charts.values()]}
-    (out / "study.json").write_text(json.dumps(doc, indent=2, default=str))
-    result.out_dir = out
-    return out
-
-
-def load_study(out_dir: str | Path) -> StudyResult:
-    """Read back what :func:`save_study` wrote.
-
-    Raises
-    ------
-    FileFormatError
-        ``out_dir`` holds no study results.
-    """
-    from toolwatch._errors import FileFormatError
-
-    out = Path(out_dir)
-    doc_path = out / "study.json"
-    if not doc_path.is_file():
-        raise FileFormatError(f"{out} holds no study results (no study.json); run "
-                              "'toolwatch study MANIFEST --out DIR' or 'toolwatch demo' first")
+def _chart_or_skip(task: ChartTask) -> ChartTrace | Skipped:
+    """:func:`run_chart`, or the reason the chart cannot be trained (work item of a pool)."""
     try:
-        doc = json.loads(doc_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FileFormatError(f"{doc_path} is not valid JSON ({exc}); rerun the study") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-        raise FileFormatError(f"{doc_path} has format {found!r}, expected "
-                              f"{FORMAT!r}; rerun the study with this version")
-    features = {p.stem.removeprefix("features_"): _read_table(p)
-                for p in sorted(out.glob("features_*.parquet"))}
-    charts: dict[tuple[str, str], ChartTrace] = {}
-    points = (pd.read_parquet(out / "charts.parquet") if (out / "charts.parquet").is_file()
-              else pd.DataFrame(columns=["tool", "chart"]))
-    for entry in doc["charts"]:
-        sel = points[(points["tool"].astype(str) == str(entry["tool"]))
-                     & (points["chart"] == entry["chart"])]
-        rows = sel.drop(columns=["tool", "chart", "features"]).reset_index(drop=True)
-        charts[(str(entry["tool"]), entry["chart"])] = ChartTrace(
-            str(entry["tool"]), entry["chart"], entry["features"], rows, entry["alarm"],
-            entry["arl0"], list(entry.get("notes", [])), bool(entry.get("arl0_censored")))
-    manifest = pd.read_csv(out / "manifest.csv", dtype={"tool": str})
-    return StudyResult(manifest=manifest, features=features, charts=charts,
-                       table=pd.read_csv(out / "table_ii.csv", dtype=str,
-                                         keep_default_na=False),
-                       alarms=_read_alarms(out / "alarms.csv"),
-                       gaps=list(doc["gaps"]), timings=dict(doc["timings"]),
-                       config=dict(doc["config"]), versions=dict(doc["versions"]),
-                       out_dir=out, warnings=list(doc.get("warnings", [])))
+        return run_chart(task)
+    except ToolwatchError as exc:
+        return Skipped(task.tool, str(exc), task.chart)
 
 
-def _read_table(path: Path) -> pd.DataFrame:
-    meta, x, names = read_features(path)
-    ok = (meta["status"].astype(str) == "ok").to_numpy()
-    if "warnings" not in meta.columns:  # tables written before warnings were recorded
-        meta["warnings"] = pd.Series([None] * len(meta), dtype="string")
-    meta = meta.loc[ok, list(META_COLUMNS)].astype({"tool": str, "layer": int, "round": int,
-                                                   "segment": int, "file": str})
-    return pd.concat([meta.reset_index(drop=True), pd.DataFrame(x[ok], columns=names)],
-                     axis=1)
-
-
-def _read_alarms(path: Path) -> pd.DataFrame:
-    text = ["tool", "alarm_round", "vb_round", "first_monitor_round"]
-    alarms = pd.read_csv(path, dtype=dict.fromkeys(text, str))
-    alarms[text] = alarms[text].fillna("")
-    return alarms
+__all__ = ["DEFAULT_CHARTS", "FORMAT", "PAPER_CHART", "ChartTask", "StudyResult",
+           "default_extractors", "load_study", "run_chart", "run_study", "save_study",
+           "software_versions"]

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from toolwatch.study._manifest import round_label
-from toolwatch.study._types import ChartTrace
+from toolwatch.study._types import ChartTrace, Skipped
 
 NOT_MEASURED = "not measured"
 NO_ALARM = "no alarm"
@@ -93,13 +93,59 @@ def alarm_rows(
         "arl0_censored"])
 
 
+#: Charts whose alarms make the paper's Table II when a spec says ``"table": True``.
+PAPER_CHARTS = ("nofrf", "stats")
+SKIPPED = "skipped"
+
+
+def table_kind(name: str, spec: Mapping[str, Any]) -> str | None:
+    """Where a chart's alarms are tabulated: ``"paper"``, ``"alternatives"`` or None.
+
+    A spec's ``"table"`` is ``"paper"`` (Table II), ``"alternatives"``, False (neither)
+    or True (``"paper"`` for the charts named in :data:`PAPER_CHARTS`, else
+    ``"alternatives"``).
+    """
+    kind = spec.get("table", True)
+    if kind is True:
+        return "paper" if name in PAPER_CHARTS else "alternatives"
+    if kind in ("paper", "alternatives"):
+        return str(kind)
+    return None
+
+
+def when_text(rounds_after: float) -> str:
+    """A signed round-cut distance in words: ``4`` -> ``"4 round cuts late"``."""
+    if rounds_after != rounds_after:  # NaN: no crossing to compare with
+        return ""
+    n = int(abs(rounds_after))
+    if n == 0:
+        return "in the crossing round cut"
+    unit = "round cut" if n == 1 else "round cuts"
+    return f"{n} {unit} {'early' if rounds_after < 0 else 'late'}"
+
+
+def _skip_reason(skipped: Sequence[Skipped], tool: str, chart: str | None = None) -> str | None:
+    for s in skipped:
+        if s.tool == tool and (s.chart is None or s.chart == chart):
+            return s.reason
+    return None
+
+
+def _arl_text(a: pd.Series) -> str:
+    if pd.isna(a["arl0"]):
+        return ""
+    return f"≥ {a['arl0']:.0f}" if a["arl0_censored"] else f"{a['arl0']:.0f}"
+
+
 def table_ii(
     alarms: pd.DataFrame,
     manifest: pd.DataFrame,
     charts: Mapping[str, Mapping[str, Any]],
     threshold: float = 300.0,
+    *,
+    skipped: Sequence[Skipped] = (),
 ) -> pd.DataFrame:
-    """The paper's Table II, with the better-calibrated charts beside it.
+    """The paper's Table II: the paper's two charts (see :func:`alternatives_table`).
 
     Parameters
     ----------
@@ -108,9 +154,13 @@ def table_ii(
     manifest : DataFrame
         The round cuts with their measured wear.
     charts : mapping
-        Chart specifications; those with ``"table": True`` get columns, in order.
+        Chart specifications; those whose :func:`table_kind` is ``"paper"`` get columns,
+        in order.
     threshold : float
         Wear threshold in µm (paper: 300).
+    skipped : sequence of Skipped
+        Tools and charts the study could not train: their cells read ``"skipped"`` and
+        the reason goes into a ``note`` column.
 
     Returns
     -------
@@ -120,20 +170,26 @@ def table_ii(
         ``<label> alarm`` (round cut or ``"no alarm"``), ``<label> VB`` (wear at the
         alarm in µm, ``"not measured"``, or ``"—"`` without an alarm) and, where the
         monitor estimated it, ``<label> ARL0`` (in-control average run length in points,
-        ``"≥ n"`` where some bootstrap streams never alarmed).
+        ``"≥ n"`` where some bootstrap streams never alarmed); ``note`` when something
+        was skipped.
     """
-    shown = [name for name, spec in charts.items() if spec.get("table", True)]
+    shown = [name for name, spec in charts.items() if table_kind(name, spec) == "paper"]
     vb_col = f"VB ≥ {threshold:g} µm"
     tools = list(dict.fromkeys(manifest["tool"].astype(str)))
     out = []
     for tool in tools:
         row: dict[str, str] = {"tool": tool, vb_col: wear_crossing(manifest, tool, threshold)[0]}
+        notes = []
         for name in shown:
+            label = str(charts[name].get("label", name))
             sel = alarms[(alarms["tool"].astype(str) == tool) & (alarms["chart"] == name)]
             if sel.empty:
+                reason = _skip_reason(skipped, tool, name)
+                if reason is not None:
+                    row[f"{label} alarm"], row[f"{label} VB"] = SKIPPED, "—"
+                    notes.append(reason)
                 continue
             a = sel.iloc[0]
-            label = a["label"]
             if not a["alarm_round"] or pd.isna(a["alarm_round"]):
                 row[f"{label} alarm"], row[f"{label} VB"] = NO_ALARM, "—"
             else:
@@ -141,10 +197,54 @@ def table_ii(
                 row[f"{label} VB"] = (NOT_MEASURED if pd.isna(a["alarm_wear_um"])
                                       else f"{a['alarm_wear_um']:.2f} µm")
             if not pd.isna(a["arl0"]):
-                row[f"{label} ARL0"] = (f"≥ {a['arl0']:.0f}" if a["arl0_censored"]
-                                        else f"{a['arl0']:.0f}")
+                row[f"{label} ARL0"] = _arl_text(a)
+        if notes:
+            row["note"] = "; ".join(dict.fromkeys(notes))
         out.append(row)
     return pd.DataFrame(out).fillna("")
+
+
+def alternatives_table(
+    alarms: pd.DataFrame,
+    manifest: pd.DataFrame,
+    charts: Mapping[str, Mapping[str, Any]],
+    threshold: float = 300.0,
+    *,
+    skipped: Sequence[Skipped] = (),
+) -> pd.DataFrame:
+    """The alternative charts' alarms, one row per tool and chart (beside Table II).
+
+    Returns
+    -------
+    DataFrame
+        Text cells: ``tool``, ``chart`` (its label), ``alarm`` (round cut, ``"no alarm"``
+        or ``"skipped"``), ``VB there`` (µm), ``vs VB ≥ 300 µm`` (``"4 round cuts
+        early"``, ``"2 round cuts late"``; empty where the wear never reached it or was
+        not measured), ``ARL0`` and ``note`` (why a chart was skipped).
+    """
+    names = [name for name, spec in charts.items() if table_kind(name, spec) == "alternatives"]
+    rel = f"vs VB ≥ {threshold:g} µm"
+    cols = ["tool", "chart", "alarm", "VB there", rel, "ARL0", "note"]
+    rows = []
+    for tool in dict.fromkeys(manifest["tool"].astype(str)):
+        for name in names:
+            label = str(charts[name].get("label", name))
+            sel = alarms[(alarms["tool"].astype(str) == tool) & (alarms["chart"] == name)]
+            if sel.empty:
+                reason = _skip_reason(skipped, tool, name)
+                if reason is not None:
+                    rows.append(dict(zip(cols, [tool, label, SKIPPED, "", "", "", reason],
+                                         strict=True)))
+                continue
+            a = sel.iloc[0]
+            fired = bool(a["alarm_round"]) and not pd.isna(a["alarm_round"])
+            vb = ("" if not fired else NOT_MEASURED if pd.isna(a["alarm_wear_um"])
+                  else f"{a['alarm_wear_um']:.2f} µm")
+            rows.append(dict(zip(cols, [
+                tool, label, str(a["alarm_round"]) if fired else NO_ALARM, vb,
+                when_text(float(a["rounds_after_vb"])) if fired else "", _arl_text(a), ""],
+                strict=True)))
+    return pd.DataFrame(rows, columns=cols)
 
 
 def paper_tool(tool: str) -> str | None:
