@@ -101,6 +101,19 @@ def write_npz(path: Path, u: np.ndarray, y: np.ndarray, fs: float = FS) -> Path:
     return path
 
 
+def write_mf4(path: Path, u: np.ndarray, y: np.ndarray, fs: float = FS) -> Path:
+    """Two channels in one channel group, written by asammdf (MDF 4.10)."""
+    from asammdf import MDF, Signal
+
+    t = np.arange(len(u)) / fs
+    mdf = MDF(version="4.10")
+    mdf.append([Signal(u, t, name="spindle", unit="m/s^2"), Signal(y, t, name="base", unit="g")],
+               comment="T1 L1 R1")
+    mdf.save(path, overwrite=True)
+    mdf.close()
+    return path
+
+
 #: format -> (file name, writer, input channel, output channel, fs stored in file,
 #: exact values (False for 24-bit FLAC), units)
 FORMATS = {
@@ -114,4 +127,5 @@ FORMATS = {
     "csv": ("rec.csv", write_csv, "spindle", "base", True, True, ("m/s^2", "g")),
     "npy": ("rec.npy", write_npy, "0", "1", False, True, ("", "")),
     "npz": ("rec.npz", write_npz, "spindle", "base", True, True, ("", "")),
+    "mf4": ("rec.mf4", write_mf4, "spindle", "base", True, True, ("m/s^2", "g")),
 }

@@ -130,7 +130,10 @@ def test_truncated_npy(tmp_path):
     data = write_npy(tmp_path / "full.npy", u, y).read_bytes()
     path = tmp_path / "cut.npy"
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(FileFormatError, match=r"cut\.npy is not a readable \.npy array"):
+    # the declared shape is checked against the file size before anything is allocated
+    match = (r"cut\.npy is truncated or damaged: the array declares shape \(4000, 2\) of "
+             r"float64 \(64000 bytes\) but 31936 bytes follow")
+    with pytest.raises(FileFormatError, match=match):
         read(path, fs=FS)
 
 

@@ -27,6 +27,11 @@ Formats (see docs/formats.md)
 .wav .flac         -- soundfile: channels by index, fs from the file
 .csv .tsv          -- pandas: header names, fs from a time column or ``# fs:`` line
 .npy .npz          -- NumPy: memory-mapped .npy (fs given), named arrays in .npz
+.mf4 .mdf          -- ASAM MDF 4/3 via asammdf: channel names, fs from the master channel
+
+Every reader refuses a damaged file with one :class:`~toolwatch.FileFormatError` line;
+the parsers that can crash or hang on hostile input (scipy's MAT v5, h5py, asammdf) run
+first in a child process with a time and memory limit (``toolwatch.io._guard``).
 """
 
 from toolwatch.io._info import ChannelSummary, FileSummary, describe

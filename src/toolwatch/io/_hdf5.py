@@ -30,15 +30,34 @@ from toolwatch.io._util import (
 _NAME_ATTRS = ("channel_names", "channels", "names", "columns")
 
 
+#: Largest ratio of a dataset's declared bytes to its stored bytes (gzip's bound is ~1032).
+MAX_EXPANSION = 1100
+#: Declared bytes accepted without stored bytes (a small dataset of fill values).
+FILL_ALLOWANCE = 1 << 20
+
+
 def open_hdf5(path: Path, format: str = "hdf5") -> Source:
-    """Open an HDF5 file without reading its data."""
+    """Open an HDF5 file without reading its data.
+
+    The file is first opened, walked and sampled in a child process
+    (:mod:`toolwatch.io._guard`): h5py can hang or crash on damaged attribute data.
+    """
+    from toolwatch.io._guard import run
+
+    run("hdf5", path, options={"format": format})
+    return open_hdf5_unguarded(path, format)
+
+
+def open_hdf5_unguarded(path: Path, format: str = "hdf5") -> Source:
+    """:func:`open_hdf5` in this process (what the guard's child runs)."""
     import h5py
 
     try:
         h5 = h5py.File(path, "r")
-    except OSError as exc:
+    except Exception as exc:  # noqa: BLE001 - h5py raises many types on damaged files
+        message = " ".join(str(exc).split())[:200]
         raise FileFormatError(
-            f"{path.name} is not a readable HDF5 file ({exc}); check that the file is "
+            f"{path.name} is not a readable HDF5 file ({message}); check that the file is "
             "complete and not corrupt"
         ) from exc
     try:
@@ -50,10 +69,12 @@ def open_hdf5(path: Path, format: str = "hdf5") -> Source:
     except FileFormatError:
         h5.close()
         raise
-    except (OSError, RuntimeError, KeyError) as exc:
+    except Exception as exc:  # noqa: BLE001 - h5py raises many types on damaged files
         h5.close()
+        message = " ".join(str(exc).split())[:200]
         raise FileFormatError(
-            f"{path.name} is a damaged HDF5 file ({exc}); copy it again from its source"
+            f"{path.name} is a damaged HDF5 file ({type(exc).__name__}: {message}); copy it "
+            "again from its source"
         ) from exc
     return Source(path, format, channels, metadata, closer=h5.close)
 
@@ -70,6 +91,7 @@ def _channels(path: Path, h5: Any, datasets: list[tuple[str, Any]]) -> list[Chan
         leaf = name.rsplit("/", 1)[-1]
         if not _numeric(ds) or is_time_name(leaf) or leaf.casefold() in skip:
             continue
+        _check_storage(path, name, ds)
         attrs = dict(ds.attrs)
         fs = _find_fs(path, h5, ds)
         unit = unit_from_attrs(attrs)
@@ -86,6 +108,20 @@ def _channels(path: Path, h5: Any, datasets: list[tuple[str, Any]]) -> list[Chan
             channels.append(ChannelSource(labels[j], int(shape[time_axis]), fs, unit,
                                           _column_reader(ds, time_axis, j), jsonable(attrs)))
     return channels
+
+
+def _check_storage(path: Path, name: str, ds: Any) -> None:
+    """Refuse a dataset whose declared shape needs far more bytes than the file stores."""
+    declared = ds.dtype.itemsize
+    for n in ds.shape:
+        declared *= int(n)
+    stored = int(ds.id.get_storage_size())
+    size = path.stat().st_size
+    if stored > size or declared > MAX_EXPANSION * stored + FILL_ALLOWANCE:
+        raise FileFormatError(
+            f"{path.name} is damaged: dataset '{name}' declares shape {tuple(ds.shape)} "
+            f"({declared} bytes) but {stored} bytes are stored in a file of {size}; copy it "
+            "again from its source")
 
 
 def _column_names(attrs: dict[str, Any], n: int, name: str) -> list[str]:

@@ -16,21 +16,27 @@ from typing import Any
 import numpy as np
 
 from toolwatch._errors import FileFormatError
+from toolwatch.io._guard import loadmat
 from toolwatch.io._recording import ChannelSource, Source
 from toolwatch.io._util import DT_KEYS, FS_KEYS, fs_from_attrs, fs_from_time, is_time_name
 
 
 def open_mat(path: Path) -> Source:
-    """Open a MATLAB file; v7.3 files are opened lazily with h5py."""
-    from scipy.io import loadmat
-    from scipy.io.matlab import MatReadError, matfile_version
+    """Open a MATLAB file; v7.3 files are opened lazily with h5py.
+
+    A v4-v7 file is parsed by ``scipy.io.loadmat`` in a child process
+    (:mod:`toolwatch.io._guard`), after its top-level element sizes have been checked
+    against the file size: scipy can crash on a damaged element-type byte.
+    """
+    from scipy.io.matlab import matfile_version
 
     try:
         with open(path, "rb") as fh:
             major, minor = matfile_version(fh)
-    except (MatReadError, ValueError, OSError, TypeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - scipy raises many types on short files
+        message = " ".join(str(exc).split())[:200]
         raise FileFormatError(
-            f"{path.name} is not a MATLAB .mat file ({exc}); save it again with save(...)"
+            f"{path.name} is not a MATLAB .mat file ({message}); save it again with save(...)"
         ) from exc
     if major == 2:
         from toolwatch.io._hdf5 import open_hdf5
@@ -38,20 +44,47 @@ def open_mat(path: Path) -> Source:
         source = open_hdf5(path, format="mat-v7.3")
         source.metadata["mat_version"] = "7.3"
         return source
-    try:
-        contents = loadmat(str(path), simplify_cells=True)
-    except Exception as exc:  # noqa: BLE001 - scipy raises many types on corrupt files
-        raise FileFormatError(
-            f"{path.name} is a damaged MATLAB file ({type(exc).__name__}: {exc}); "
-            "save it again from MATLAB"
-        ) from exc
-    header = contents.get("__header__", b"")
-    metadata: dict[str, Any] = {
-        "mat_version": f"{4 if major == 0 else 5}",
-        "header": header.decode("latin-1").strip() if isinstance(header, bytes) else "",
-    }
-    variables = {k: v for k, v in contents.items() if not k.startswith("__")}
+    if major == 1:
+        check_v5_elements(path)
+    variables, header = loadmat(path)
+    metadata: dict[str, Any] = {"mat_version": f"{4 if major == 0 else 5}", "header": header}
     return Source(path, "mat", _channels(path, variables, ""), metadata)
+
+
+#: MAT v5 data type of a compressed element (miCOMPRESSED): its data is not padded.
+_MI_COMPRESSED = 15
+
+
+def check_v5_elements(path: Path) -> None:
+    """Refuse a MAT v5 file whose top-level element tags declare more bytes than it holds.
+
+    The file is a 128-byte header and a sequence of elements, each an 8-byte tag (type,
+    byte count; a small-element tag packs both in 4 bytes) followed by its data, padded
+    to 8 bytes unless compressed (MATLAB "MAT-File Format", section 1).
+    """
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(128)
+        order = "<" if head[126:128] == b"IM" else ">"
+        offset = 128
+        while offset < size:
+            fh.seek(offset)
+            tag = fh.read(8)
+            if len(tag) < 8:
+                raise FileFormatError(
+                    f"{path.name} is a damaged MATLAB file: truncated, {size - offset} "
+                    "byte(s) after the last complete element; save it again from MATLAB")
+            mtype, nbytes = np.frombuffer(tag, dtype=f"{order}u4")
+            if mtype >> 16:  # small data element: data inside the tag
+                offset += 8
+                continue
+            if nbytes > size - offset - 8:
+                raise FileFormatError(
+                    f"{path.name} is a damaged MATLAB file: the element at byte {offset} declares "
+                    f"type {int(mtype)} and {int(nbytes)} bytes, but {size - offset - 8} "
+                    "follow; save it again from MATLAB")
+            pad = 0 if mtype == _MI_COMPRESSED else (-int(nbytes)) % 8
+            offset += 8 + int(nbytes) + pad
 
 
 def _channels(path: Path, variables: dict[str, Any], prefix: str) -> list[ChannelSource]:

@@ -8,8 +8,8 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from toolwatch._errors import FileFormatError
-from toolwatch.io._recording import ChannelKey, Recording, Source
+from toolwatch._errors import FileFormatError, ToolwatchError
+from toolwatch.io._recording import ChannelKey, Recording, Source, one_line
 
 logger = logging.getLogger(__name__)
 
@@ -26,6 +26,8 @@ READERS: dict[str, tuple[str, str, str]] = {
     ".tsv": ("toolwatch.io._csv", "open_csv", "tab-separated text"),
     ".npy": ("toolwatch.io._numpy", "open_npy", "NumPy array"),
     ".npz": ("toolwatch.io._numpy", "open_npz", "NumPy archive"),
+    ".mf4": ("toolwatch.io._mdf", "open_mdf", "ASAM MDF 4"),
+    ".mdf": ("toolwatch.io._mdf", "open_mdf", "ASAM MDF"),
 }
 
 #: Companion files that are not recordings themselves -> the file to open instead.
@@ -41,6 +43,8 @@ _SIGNATURES: tuple[tuple[bytes, int, str], ...] = (
     (b"fLaC", 0, ".flac"),
     (b"\x93NUMPY", 0, ".npy"),
     (b"PK\x03\x04", 0, ".npz"),
+    (b"MDF     4", 0, ".mf4"),
+    (b"MDF     3", 0, ".mdf"),
 )
 
 
@@ -103,7 +107,20 @@ def open_source(path: str | os.PathLike[str]) -> Source:
     module_name, func_name, _ = READERS[ext]
     opener = getattr(importlib.import_module(module_name), func_name)
     logger.debug("reading %s with %s.%s", path, module_name, func_name)
-    source: Source = opener(path)
+    try:
+        source: Source = opener(path)
+    except ToolwatchError:
+        raise
+    except MemoryError as exc:
+        raise FileFormatError(
+            f"{path.name} declares more data than memory can hold; the file is damaged "
+            "or too large to open"
+        ) from exc
+    except Exception as exc:  # noqa: BLE001 - every library failure is a bad file
+        raise FileFormatError(
+            f"{path.name} is a damaged {READERS[ext][2]} file ({type(exc).__name__}: "
+            f"{one_line(exc)}); copy it again from its source"
+        ) from exc
     return source
 
 
@@ -115,7 +132,8 @@ def read(
     """Open a DAQ recording and choose its input and output channels.
 
     The reader is chosen by the file extension (:func:`supported_formats`); each reader
-    uses the format's own library (npTDMS, scipy.io, h5py, soundfile, pandas, NumPy).
+    uses the format's own library (npTDMS, scipy.io, h5py, soundfile, pandas, NumPy,
+    asammdf).
     No samples are read until :meth:`Recording.data` or :meth:`Recording.segments`.
 
     Parameters

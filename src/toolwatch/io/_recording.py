@@ -31,6 +31,12 @@ logger = logging.getLogger(__name__)
 ChannelKey = str | int
 
 
+def one_line(exc: BaseException, limit: int = 200) -> str:
+    """A library exception's message on one line, at most ``limit`` characters."""
+    text = " ".join(str(exc).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 @dataclass
 class ChannelSource:
     """One channel of a file: what is known about it and how to read a range of it.
@@ -65,10 +71,15 @@ class ChannelSource:
             data = self.reader(start, stop)
         except ToolwatchError:
             raise
-        except (OSError, ValueError, EOFError, KeyError) as exc:
+        except MemoryError as exc:
+            raise FileFormatError(
+                f"cannot read samples {start}:{stop} of channel '{self.name}': not enough "
+                "memory; read a shorter range (Recording.segments reads snapshot by snapshot)"
+            ) from exc
+        except Exception as exc:  # noqa: BLE001 - every library failure is a bad file
             raise FileFormatError(
                 f"cannot read samples {start}:{stop} of channel '{self.name}' "
-                f"({type(exc).__name__}: {exc}); the file is truncated or corrupt"
+                f"({type(exc).__name__}: {one_line(exc)}); the file is truncated or corrupt"
             ) from exc
         arr = np.asarray(data, dtype=np.float64).reshape(-1)
         if arr.size != stop - start:
