@@ -43,7 +43,6 @@ from sqlalchemy import Connection, insert, select, update
 
 from toolwatch._errors import ToolwatchError
 from toolwatch.parallel import Executor, SerialExecutor
-from toolwatch.service._queries import EngineQueries
 from toolwatch.service._results import (
     Conflict,
     LifeConfig,
@@ -54,9 +53,16 @@ from toolwatch.service._results import (
     extractor_from,
     file_extractor,
     monitor_from_text,
-    monitor_to_text,
 )
-from toolwatch.service._storage import Storage, alarms, lives, operations, segments, wear
+from toolwatch.service._storage import (
+    Storage,
+    alarms,
+    lives,
+    operations,
+    segments,
+    wear,
+)
+from toolwatch.service._teachin import TeachIn, _FitFailed, check_monitor_keywords
 from toolwatch.service._wear import (
     NO_WEAR,
     WEAR_KEY,
@@ -72,7 +78,7 @@ logger = logging.getLogger(__name__)
 #: Default teach-in: the paper's first two layers, 2 layers x 6 round cuts x 30 segments.
 TEACH_IN_SEGMENTS = 2 * 6 * 30
 
-class MonitoringEngine(EngineQueries):
+class MonitoringEngine(TeachIn):
     """Score segments for many machines and tools, keeping every chart in ``storage``.
 
     Parameters
@@ -157,6 +163,7 @@ class MonitoringEngine(EngineQueries):
         if chans is not None and len(chans) != 2:
             raise ToolwatchError(f"channels must name the input and output channel, got {chans}")
         settings = dict(monitor or {})
+        check_monitor_keywords(settings)
         if wear is not None:
             settings[WEAR_KEY] = wear
         if settings.get(WEAR_KEY) is not None:
@@ -226,16 +233,30 @@ class MonitoringEngine(EngineQueries):
     def tool_change(self, machine: str, tool: str, operation: str | None = None) -> list[int]:
         """Retire the current lives of ``tool`` (one operation, or all); return their ids.
 
-        The next segment of the tool starts a new life: teach-in when the operation is
-        configured, else the retired life's trained monitor from the end of its training.
+        A new life of the tool starts at once for each operation retired (or for
+        ``operation``): teach-in (``"learning"``) when the operation is configured, else
+        the retired life's trained monitor from the end of its training. Without either
+        the tool has no active life until a monitor is registered.
         """
         now = time.time()
+        started = []
         with self.storage.write(machine) as (conn, machine_id):
             mid = self._known(machine, machine_id)
+            ops = [operation] if operation is not None else list(conn.execute(
+                select(lives.c.operation).where(lives.c.machine_id == mid,
+                                                lives.c.tool == tool,
+                                                lives.c.active.is_(True))).scalars())
             retired = self._retire(conn, mid, tool, operation, now)
+            for op in dict.fromkeys(ops):
+                life = self._new_life(conn, mid, tool, op, now)
+                if life is not None:
+                    started.append(life)
         for life_id in retired:
             self._emit({"type": "life", "machine": machine, "tool": tool, "life": life_id,
                         "phase": "retired"})
+        for life in started:
+            self._emit({"type": "life", "machine": machine, "tool": tool,
+                        "operation": life.operation, "life": life.id, "phase": life.phase})
         return retired
 
     def add_wear(self, machine: str, tool: str, vb_um: float, at: float | None = None) -> None:
@@ -255,6 +276,8 @@ class MonitoringEngine(EngineQueries):
             mid = self._known(machine, self._machine_id(conn, machine))
             life = self._active_life(conn, mid, tool, operation)
             if life is not None:
+                if life.phase == "failed":
+                    raise self._failed(conn, machine, life)
                 return LifeConfig(life.extractor, channel_pair(life.channels))
             op = self._operation(conn, mid, operation)
             if op is not None:
@@ -340,80 +363,18 @@ class MonitoringEngine(EngineQueries):
         seg_time = received if at is None else float(at)
         events: list[dict[str, Any]] = []
         fit_after = False
-        with self.storage.write(machine) as (conn, machine_id):
-            mid = self._known(machine, machine_id)
-            done = self._stored(conn, mid, machine, segment_id, digest)
-            if done is not None:
-                return done
-            life = self._active_life(conn, mid, tool, operation)
-            if life is None:
-                life = self._new_life(conn, mid, tool, operation, received)
-                if life is None:
-                    raise NotFound(f"no monitor for tool {tool!r} and operation {operation!r} "
-                                   f"on machine {machine!r}; configure the operation or "
-                                   "register a trained monitor")
-                events.append({"type": "life", "machine": machine, "tool": tool,
-                               "operation": operation, "life": life.id, "phase": life.phase})
-            if extractor is not None and life.extractor != extractor:
-                return None
-            seq = life.n_segments + 1
-            values: dict[str, Any] = dict(statistic=None, limit=None, above=None, run=None,
-                                          alarm=False)
-            life_update: dict[str, Any] = {"n_segments": seq}
-            if life.phase == "training":
-                # the fit after the teach-in has not been stored (another thread or replica
-                # is at it, or the process died): fit the same monitor here
-                trained = self._train(conn, life)
-                if trained is not None:
-                    life = SimpleNamespace(**{**life._mapping, **trained})
-                    life_update.update(trained)
-                    events.append({"type": "life", "machine": machine, "tool": tool,
-                                   "operation": operation, "life": life.id,
-                                   "phase": "monitoring"})
-                else:
-                    life = SimpleNamespace(**{**life._mapping, "phase": "learning"})
-                    life_update["phase"] = "learning"
-            phase = life.phase
-            wear_values_: dict[str, Any] = dict(NO_WEAR)
-            wear_est = wear_point = None
-            wear_onset = False
-            if phase == "monitoring":
-                monitor = self._monitor(life)
-                monitor.load_state_dict(life.state)
-                point = monitor.update(x, time=seg_time)
-                values = dict(statistic=float(point.statistic), limit=float(point.limit),
-                              above=bool(point.above), run=int(point.run),
-                              alarm=bool(point.alarm))
-                life_update["state"] = monitor.state_dict()
-                wear_est = self._wear_model(life)
-                if wear_est is not None:
-                    wear_point, wear_onset = score_wear(conn, wear_est, life.id, seq, x)
-                    wear_values_ = wear_values(wear_point)
-            row_id = conn.execute(insert(segments).values(
-                machine_id=mid, life_id=life.id, segment_id=segment_id, digest=digest, seq=seq,
-                time=seg_time, phase=phase, features=[float(v) for v in x],
-                latency_ms=0.0, received=received, **values,
-            ).returning(segments.c.id)).scalar_one()
-            if wear_est is not None and wear_point is not None:
-                store_wear(conn, mid, life.id, row_id, seg_time, wear_point, wear_onset,
-                           float(wear_est.limit))
-            if phase == "learning" and self._teach_in_done(conn, life, seq, seg_time):
-                life_update["phase"] = "training"
-                fit_after = True
-            onset = values["alarm"] and not self._previous_alarm(conn, life.id, seq)
-            if onset:
-                conn.execute(insert(alarms).values(
-                    machine_id=mid, life_id=life.id, segment_row=row_id, time=seg_time,
-                    statistic=values["statistic"], limit=values["limit"], run=values["run"]))
-            conn.execute(update(lives).where(lives.c.id == life.id).values(**life_update))
-            latency_ms = 1000.0 * (time.perf_counter() - t0)
-            conn.execute(update(segments).where(segments.c.id == row_id)
-                         .values(latency_ms=latency_ms))
-        result = SegmentResult(machine=machine, tool=tool, operation=operation, life=life.id,
-                               segment_id=segment_id, seq=seq, time=seg_time, phase=phase,
-                               latency_ms=latency_ms, **values, **wear_values_)
+        try:
+            with self.storage.write(machine) as (conn, machine_id):
+                found = self._score_locked(conn, machine_id, machine, tool, operation,
+                                           segment_id, digest, x, seg_time, received, t0,
+                                           extractor, events)
+        except _FitFailed as failed:
+            raise self._store_failure(machine, failed.life, failed.error) from None
+        if found is None or isinstance(found, SegmentResult):
+            return found
+        result, onset, wear_onset, fit_after = found
         if fit_after:
-            events.extend(self._finish_teach_in(machine, life.id))
+            events.extend(self._finish_teach_in(machine, result.life))
         self._emit({"type": "segment", **result.to_dict()})
         if onset:
             self._emit({"type": "alarm", **result.to_dict()})
@@ -423,34 +384,99 @@ class MonitoringEngine(EngineQueries):
             self._emit(event)
         return result
 
-    def _finish_teach_in(self, machine: str, life_id: int) -> list[dict[str, Any]]:
-        """Fit the monitor of a life in ``"training"`` outside the lock, then store it."""
-        with self.storage.read() as conn:
-            life = conn.execute(select(lives).where(lives.c.id == life_id)).first()
-            if life is None or life.phase != "training":
-                return []
-            X = self._training_set(conn, life.id)
-        trained = self._fit(life, X)
-        with self.storage.write(machine) as (conn, _):
-            now = conn.execute(select(lives.c.phase, lives.c.model_version).where(
-                lives.c.id == life_id)).first()
-            if now is None or now.phase != "training" or \
-                    now.model_version != life.model_version:
-                return []  # fitted meanwhile by a segment, or the tool was changed
-            conn.execute(update(lives).where(lives.c.id == life_id).values(
-                **(trained if trained is not None else {"phase": "learning"})))
-        if trained is None:
-            return []
-        return [{"type": "life", "machine": machine, "tool": life.tool,
-                 "operation": life.operation, "life": life_id, "phase": "monitoring"}]
-
-    # ------------------------------------------------------------------ internals
-    def _emit(self, event: dict[str, Any]) -> None:
-        for listener in list(self.listeners):
-            try:
-                listener(event)
-            except Exception:  # a failing output must not fail the segment it reports
-                logger.exception("event listener %r failed", listener)
+    def _score_locked(
+        self,
+        conn: Connection,
+        machine_id: int | None,
+        machine: str,
+        tool: str,
+        operation: str,
+        segment_id: str,
+        digest: str,
+        x: np.ndarray,
+        seg_time: float,
+        received: float,
+        t0: float,
+        extractor: dict[str, Any] | None,
+        events: list[dict[str, Any]],
+    ) -> SegmentResult | tuple[SegmentResult, bool, bool, bool] | None:
+        """The part of :meth:`_apply` under the machine's lock: the stored result of a
+        repeated segment, None if the life's extractor changed, else the new result with
+        whether it is an alarm onset, a wear-alarm onset and the end of the teach-in."""
+        fit_after = False
+        mid = self._known(machine, machine_id)
+        done = self._stored(conn, mid, machine, segment_id, digest)
+        if done is not None:
+            return done
+        life = self._active_life(conn, mid, tool, operation)
+        if life is None:
+            life = self._new_life(conn, mid, tool, operation, received)
+            if life is None:
+                raise NotFound(f"no monitor for tool {tool!r} and operation {operation!r} "
+                               f"on machine {machine!r}; configure the operation or "
+                               "register a trained monitor")
+            events.append({"type": "life", "machine": machine, "tool": tool,
+                           "operation": operation, "life": life.id, "phase": life.phase})
+        if extractor is not None and life.extractor != extractor:
+            return None
+        seq = life.n_segments + 1
+        values: dict[str, Any] = dict(statistic=None, limit=None, above=None, run=None,
+                                      alarm=False)
+        life_update: dict[str, Any] = {"n_segments": seq}
+        if life.phase == "failed":
+            raise self._failed(conn, machine, life)
+        if life.phase == "training":
+            # the fit after the teach-in has not been stored (another thread or replica
+            # is at it, or the process died): fit the same monitor here
+            trained, error = self._fit(life, self._training_set(conn, life.id))
+            if trained is None:
+                raise _FitFailed(life.id, error)
+            life = SimpleNamespace(**{**life._mapping, **trained})
+            life_update.update(trained)
+            events.append({"type": "life", "machine": machine, "tool": tool,
+                           "operation": operation, "life": life.id, "phase": "monitoring"})
+        elif life.phase == "learning" and seq > 1:
+            self._check_teach_in_length(conn, life, x)
+        phase = life.phase
+        wear_values_: dict[str, Any] = dict(NO_WEAR)
+        wear_est = wear_point = None
+        wear_onset = False
+        if phase == "monitoring":
+            monitor = self._monitor(life)
+            monitor.load_state_dict(life.state)
+            point = monitor.update(x, time=seg_time)
+            values = dict(statistic=float(point.statistic), limit=float(point.limit),
+                          above=bool(point.above), run=int(point.run),
+                          alarm=bool(point.alarm))
+            life_update["state"] = monitor.state_dict()
+            wear_est = self._wear_model(life)
+            if wear_est is not None:
+                wear_point, wear_onset = score_wear(conn, wear_est, life.id, seq, x)
+                wear_values_ = wear_values(wear_point)
+        row_id = conn.execute(insert(segments).values(
+            machine_id=mid, life_id=life.id, segment_id=segment_id, digest=digest, seq=seq,
+            time=seg_time, phase=phase, features=[float(v) for v in x],
+            latency_ms=0.0, received=received, **values,
+        ).returning(segments.c.id)).scalar_one()
+        if wear_est is not None and wear_point is not None:
+            store_wear(conn, mid, life.id, row_id, seg_time, wear_point, wear_onset,
+                       float(wear_est.limit))
+        if phase == "learning" and self._teach_in_done(conn, life, seq, seg_time):
+            life_update["phase"] = "training"
+            fit_after = True
+        onset = values["alarm"] and not self._previous_alarm(conn, life.id, seq)
+        if onset:
+            conn.execute(insert(alarms).values(
+                machine_id=mid, life_id=life.id, segment_row=row_id, time=seg_time,
+                statistic=values["statistic"], limit=values["limit"], run=values["run"]))
+        conn.execute(update(lives).where(lives.c.id == life.id).values(**life_update))
+        latency_ms = 1000.0 * (time.perf_counter() - t0)
+        conn.execute(update(segments).where(segments.c.id == row_id)
+                     .values(latency_ms=latency_ms))
+        result = SegmentResult(machine=machine, tool=tool, operation=operation, life=life.id,
+                               segment_id=segment_id, seq=seq, time=seg_time, phase=phase,
+                               latency_ms=latency_ms, **values, **wear_values_)
+        return result, bool(onset), bool(wear_onset), fit_after
 
     def _new_life(self, conn: Connection, mid: int, tool: str, operation: str,
                   now: float) -> Any:
@@ -474,24 +500,3 @@ class MonitoringEngine(EngineQueries):
             started=now, trained_at=now if values["phase"] == "monitoring" else None, **values,
         ).returning(lives.c.id)).scalar_one()
         return conn.execute(select(lives).where(lives.c.id == life_id)).first()
-
-    def _train(self, conn: Connection, life: Any) -> dict[str, Any] | None:
-        return self._fit(life, self._training_set(conn, life.id))
-
-    @staticmethod
-    def _fit(life: Any, X: np.ndarray) -> dict[str, Any] | None:
-        """The monitor fitted on a life's teach-in features, as ``lives`` column values."""
-        from toolwatch.monitor import Monitor
-
-        settings = dict(life.monitor_config)
-        wear_doc = settings.pop(WEAR_KEY, None)
-        try:
-            monitor = Monitor(**settings).fit(X)
-        except ToolwatchError as exc:
-            logger.warning("teach-in of life %d not finished after %d segments: %s",
-                           life.id, len(X), exc)
-            return None
-        monitor.wear_estimate_ = wear_doc
-        return {"phase": "monitoring", "model": monitor_to_text(monitor),
-                "model_version": life.model_version + 1, "state": monitor.state_dict(),
-                "trained_at": time.time()}

@@ -7,22 +7,24 @@ queries the API serves and the row lookups the scoring transaction uses, all on
 
 from __future__ import annotations
 
+import json
 import threading
 from typing import Any
 
-import numpy as np
-from sqlalchemy import Connection, func, select, update
+from sqlalchemy import Connection, and_, func, select, update
 
 from toolwatch._errors import ToolwatchError
 from toolwatch.service._results import (
     Conflict,
     NotFound,
     SegmentResult,
+    extractor_from,
     monitor_from_text,
     optional_float,
 )
 from toolwatch.service._storage import (
     Storage,
+    alarm_acks,
     alarms,
     lives,
     machines,
@@ -33,6 +35,34 @@ from toolwatch.service._storage import (
     wear_estimates,
 )
 from toolwatch.service._wear import stored_wear, wear_columns, wear_model
+
+_OVERVIEW_KEYS = ("id", "tool", "operation", "phase", "active", "n_segments", "started",
+                  "retired_at")
+
+
+def _ack_columns() -> list[Any]:
+    return [alarm_acks.c.reason.label("ack_reason"), alarm_acks.c.operator.label("ack_by"),
+            alarm_acks.c.time.label("ack_time"), alarm_acks.c.note.label("ack_note")]
+
+
+def feature_names(extractor: Any) -> list[str] | None:
+    """The feature names of an extractor configuration (None if it cannot be built)."""
+    try:
+        return list(extractor_from(json.dumps(extractor, sort_keys=True)).names)
+    except (ToolwatchError, TypeError, ValueError):
+        return None
+
+
+def feature_set(extractor: Any) -> str:
+    """What the dashboard calls a life's features, from its extractor configuration."""
+    if not isinstance(extractor, dict):
+        return "features"
+    kind = extractor.get("kind")
+    if kind == "nofrf":
+        return "NOFRF |G_n|"
+    if kind == "signal_stats":
+        return f"signal statistics ({extractor.get('channel', 'output')} channel)"
+    return str(kind)
 
 
 class EngineQueries:
@@ -45,19 +75,32 @@ class EngineQueries:
     _cache_lock: threading.Lock
 
     def overview(self) -> list[dict[str, Any]]:
-        """Every machine with the lives of its tools, newest first."""
+        """Every machine with the lives of its tools, newest first, each with its state
+        (:data:`toolwatch.service._acks.STATES`; a retired life's is ``"retired"``)."""
         with self.storage.read() as conn:
             rows = conn.execute(select(machines.c.id, machines.c.name)
                                 .order_by(machines.c.name)).all()
             out = []
             for mid, name in rows:
-                life_rows = conn.execute(select(
-                    lives.c.id, lives.c.tool, lives.c.operation, lives.c.phase, lives.c.active,
-                    lives.c.n_segments, lives.c.started, lives.c.retired_at,
-                ).where(lives.c.machine_id == mid).order_by(lives.c.id.desc())).all()
-                out.append({"machine": name,
-                            "lives": [dict(r._mapping) for r in life_rows]})
+                life_rows = conn.execute(select(lives).where(
+                    lives.c.machine_id == mid).order_by(lives.c.id.desc())).all()
+                entries = []
+                for r in life_rows:
+                    status = self._life_status(conn, r) if r.active else {}
+                    entries.append({
+                        **{k: getattr(r, k) for k in _OVERVIEW_KEYS},
+                        "state": status.get("state", r.phase), "error": status.get("error"),
+                        "feature_set": status.get("feature_set")})
+                out.append({"machine": name, "lives": entries})
         return out
+
+    def _life_status(self, conn: Connection, life: Any) -> dict[str, Any]:
+        """State, error and open alarms of an active life (filled in by the engine)."""
+        return {}
+
+    def _life_record(self, conn: Connection, life: Any) -> dict[str, Any] | None:
+        """The life's alarm record (filled in by the engine)."""
+        return None
 
     def history(
         self,
@@ -71,15 +114,8 @@ class EngineQueries:
     ) -> dict[str, Any]:
         """The chart of one life of ``tool`` (default: its newest) as column lists."""
         with self.storage.read() as conn:
-            mid = self._known(machine, self._machine_id(conn, machine))
-            query = select(lives).where(lives.c.machine_id == mid, lives.c.tool == tool)
-            if operation is not None:
-                query = query.where(lives.c.operation == operation)
-            if life is not None:
-                query = query.where(lives.c.id == life)
-            row = conn.execute(query.order_by(lives.c.id.desc()).limit(1)).first()
-            if row is None:
-                raise NotFound(f"tool {tool!r} of machine {machine!r} has no segments yet")
+            row = self._life_row(conn, machine, tool, operation, life)
+            mid = row.machine_id
             cols = [segments.c.segment_id, segments.c.seq, segments.c.time, segments.c.phase,
                     segments.c.statistic, segments.c.limit, segments.c.above, segments.c.run,
                     segments.c.alarm, segments.c.latency_ms]
@@ -91,15 +127,46 @@ class EngineQueries:
             ).order_by(segments.c.seq).limit(limit)).all()
             wear_rows = conn.execute(select(wear.c.time, wear.c.vb_um).where(
                 wear.c.machine_id == mid, wear.c.tool == tool).order_by(wear.c.time)).all()
+            status = self._life_status(conn, row) if row.active else {}
+            record = self._life_record(conn, row)
+        monitor = None if row.model is None else self._monitor(row)
+        training = None
+        taught_here = row.teach_in_segments is not None or row.teach_in_seconds is not None
+        if monitor is not None and taught_here:
+            # the T² of the life's own teach-in (the training part of the chart): the value
+            # of segment seq = k is training_statistic[k - 1]
+            training = [float(v) for v in monitor.train_statistic_]
         history: dict[str, Any] = {
             "machine": machine, "tool": tool, "operation": row.operation, "life": row.id,
             "phase": row.phase, "active": row.active, "n_segments": row.n_segments,
             "state": row.state,
+            "status": status.get("state", row.phase), "error": status.get("error"),
+            "feature_set": status.get("feature_set", feature_set(row.extractor)),
+            "extractor": row.extractor,
+            "limit": None if monitor is None else float(monitor.ucl_),
+            "run_length": None if monitor is None else int(monitor.run_length),
+            "training_statistic": training,
+            "alarm_record": record,
             "wear_estimate": self._wear_settings(row),
             "segments": [dict(r._mapping) for r in seg_rows],
             "wear": [dict(r._mapping) for r in wear_rows],
         }
         return history
+
+    def _life_row(self, conn: Connection, machine: str, tool: str, operation: str | None,
+                  life: int | None) -> Any:
+        """The ``lives`` row of ``tool``'s newest life (of ``operation``), or of ``life``."""
+        mid = self._known(machine, self._machine_id(conn, machine))
+        query = select(lives).where(lives.c.machine_id == mid, lives.c.tool == tool)
+        if operation is not None:
+            query = query.where(lives.c.operation == operation)
+        if life is not None:
+            query = query.where(lives.c.id == life)
+        row = conn.execute(query.order_by(lives.c.id.desc()).limit(1)).first()
+        if row is None:
+            what = f"life {life} of tool {tool!r}" if life is not None else f"tool {tool!r}"
+            raise NotFound(f"{what} of machine {machine!r} has no segments yet")
+        return row
 
     def last_features(self, machine: str, tool: str, n: int = 5) -> dict[str, Any]:
         """Feature vectors of the last ``n`` segments of the tool's newest life."""
@@ -113,22 +180,29 @@ class EngineQueries:
             extractor = conn.execute(select(lives.c.extractor).where(
                 lives.c.id == life_id)).scalar()
         return {"machine": machine, "tool": tool, "life": life_id, "extractor": extractor,
+                "names": feature_names(extractor), "feature_set": feature_set(extractor),
                 "segments": [dict(r._mapping) for r in reversed(rows)]}
 
     def alarm_list(self, machine: str | None = None, limit: int = 100,
                    kind: str = "chart") -> list[dict[str, Any]]:
         """Alarm onsets, newest first: of the chart (``kind="chart"``) or of the wear
-        estimate (``kind="wear"``: estimate and lower bound in µm, the wear limit)."""
+        estimate (``kind="wear"``: estimate and lower bound in µm, the wear limit).
+
+        Each has its ``id`` (to acknowledge it) and its acknowledgement: ``ack_reason``,
+        ``ack_by``, ``ack_time``, ``ack_note`` (null while unacknowledged)."""
         if kind == "wear":
             return self._wear_alarm_list(machine, limit)
         if kind != "chart":
             raise ToolwatchError(f"kind must be 'chart' or 'wear', got {kind!r}")
-        query = select(machines.c.name.label("machine"), lives.c.tool, lives.c.operation,
-                       alarms.c.life_id.label("life"), segments.c.segment_id, segments.c.seq,
-                       alarms.c.time, alarms.c.statistic, alarms.c.limit, alarms.c.run) \
+        query = select(alarms.c.id, machines.c.name.label("machine"), lives.c.tool,
+                       lives.c.operation, alarms.c.life_id.label("life"),
+                       segments.c.segment_id, segments.c.seq, alarms.c.time,
+                       alarms.c.statistic, alarms.c.limit, alarms.c.run, *_ack_columns()) \
             .join(machines, machines.c.id == alarms.c.machine_id) \
             .join(lives, lives.c.id == alarms.c.life_id) \
-            .join(segments, segments.c.id == alarms.c.segment_row)
+            .join(segments, segments.c.id == alarms.c.segment_row) \
+            .outerjoin(alarm_acks, and_(alarm_acks.c.kind == "chart",
+                                        alarm_acks.c.alarm_id == alarms.c.id))
         if machine is not None:
             query = query.where(machines.c.name == machine)
         with self.storage.read() as conn:
@@ -137,13 +211,15 @@ class EngineQueries:
 
     def _wear_alarm_list(self, machine: str | None, limit: int) -> list[dict[str, Any]]:
         w = wear_alarms.c
-        query = select(machines.c.name.label("machine"), lives.c.tool, lives.c.operation,
-                       w.life_id.label("life"), segments.c.segment_id, segments.c.seq,
-                       w.time, w.estimate.label("wear_um"), w.lower.label("wear_lower_um"),
-                       w.limit, w.run) \
+        query = select(w.id, machines.c.name.label("machine"), lives.c.tool,
+                       lives.c.operation, w.life_id.label("life"), segments.c.segment_id,
+                       segments.c.seq, w.time, w.estimate.label("wear_um"),
+                       w.lower.label("wear_lower_um"), w.limit, w.run, *_ack_columns()) \
             .join(machines, machines.c.id == w.machine_id) \
             .join(lives, lives.c.id == w.life_id) \
-            .join(segments, segments.c.id == w.segment_row)
+            .join(segments, segments.c.id == w.segment_row) \
+            .outerjoin(alarm_acks, and_(alarm_acks.c.kind == "wear",
+                                        alarm_acks.c.alarm_id == w.id))
         if machine is not None:
             query = query.where(machines.c.name == machine)
         with self.storage.read() as conn:
@@ -258,10 +334,10 @@ class EngineQueries:
         return bool(seg_time - float(first) >= life.teach_in_seconds)
 
     @staticmethod
-    def _training_set(conn: Connection, life_id: int) -> np.ndarray:
-        rows = conn.execute(select(segments.c.features).where(
-            segments.c.life_id == life_id).order_by(segments.c.seq)).scalars().all()
-        return np.asarray(rows, dtype=float)
+    def _training_set(conn: Connection, life_id: int) -> list[Any]:
+        """The teach-in feature vectors of a life, in order (as stored: lists)."""
+        return list(conn.execute(select(segments.c.features).where(
+            segments.c.life_id == life_id).order_by(segments.c.seq)).scalars().all())
 
     @staticmethod
     def _previous_alarm(conn: Connection, life_id: int, seq: int) -> bool:

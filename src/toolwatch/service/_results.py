@@ -23,7 +23,11 @@ class NotFound(ToolwatchError):
 
 
 class Conflict(ToolwatchError):
-    """A segment id reused with different data (HTTP 409)."""
+    """A segment id reused with different data, an alarm acknowledged twice (HTTP 409)."""
+
+
+class LifeFailed(Conflict):
+    """A segment for a life whose teach-in fit failed (HTTP 409, with the error)."""
 
 
 @dataclass(frozen=True)

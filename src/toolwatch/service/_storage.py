@@ -84,7 +84,8 @@ lives = Table(
     Column("machine_id", ForeignKey("machines.id"), nullable=False),
     Column("tool", String(128), nullable=False),
     Column("operation", String(128), nullable=False),
-    # "learning" -> "monitoring"; "retired" after a tool change
+    # "learning" -> "training" -> "monitoring" (or "failed": see life_failures);
+    # "retired" after a tool change
     Column("phase", String(16), nullable=False),
     Column("active", Boolean, nullable=False),
     Column("extractor", JSON, nullable=False),
@@ -163,6 +164,31 @@ wear_alarms = Table(
     Column("lower", Float, nullable=False),
     Column("limit", Float, nullable=False),
     Column("run", Integer, nullable=False),
+)
+
+# an operator's acknowledgement of one alarm onset: of the chart (``alarms``) or of the
+# wear estimate (``wear_alarms``); "false_alarm" ones are counted in the alarm record
+alarm_acks = Table(
+    "alarm_acks", metadata,
+    Column("id", Integer, primary_key=True),
+    Column("machine_id", ForeignKey("machines.id"), nullable=False),
+    Column("life_id", ForeignKey("lives.id"), nullable=False),
+    Column("kind", String(8), nullable=False),  # "chart" or "wear"
+    Column("alarm_id", Integer, nullable=False),  # alarms.id or wear_alarms.id
+    Column("reason", String(16), nullable=False),  # worn, broken, false_alarm, other
+    Column("operator", String(128), nullable=False),
+    Column("note", Text),
+    Column("time", Float, nullable=False),
+    UniqueConstraint("kind", "alarm_id"),
+)
+
+# why the teach-in fit of a life failed (the life's phase is then "failed")
+life_failures = Table(
+    "life_failures", metadata,
+    Column("id", Integer, primary_key=True),
+    Column("life_id", ForeignKey("lives.id"), nullable=False, unique=True),
+    Column("time", Float, nullable=False),
+    Column("error", Text, nullable=False),
 )
 
 wear = Table(
@@ -263,7 +289,10 @@ class Storage:
 
 
 def _create_tables(engine: Engine, tries: int = 5) -> None:
-    # replicas starting together race on CREATE TABLE; the loser retries and finds them
+    # replicas starting together race on CREATE TABLE; the loser retries and finds them.
+    # A database of an earlier version gets the tables it lacks (alarm_acks,
+    # life_failures): create_all creates only missing tables, and no column was added to
+    # an existing one.
     for attempt in range(tries):
         try:
             metadata.create_all(engine)
