@@ -151,3 +151,40 @@ def test_dask_executor_on_a_scheduler_address():
             assert list(ex.map(_slow_square, range(5))) == [0, 1, 4, 9, 16]
         # the executor closed its client, not the cluster it did not start
         assert cluster.scheduler.status.name == "running"
+
+
+def _sleep_10ms(x: int) -> int:
+    time.sleep(0.01)
+    return x
+
+
+def test_auto_chunks_grow_to_the_task_time_and_keep_the_order(process_executor):
+    """chunksize=None: one item first, then tasks of about task_seconds of work each."""
+    sizes = []
+    got = list(process_executor.map(_sleep_10ms, list(range(100)), progress=sizes.append))
+    assert got == list(range(100))
+    assert sum(sizes) == 100
+    assert sizes[0] == 1
+    # 0.25 s of 10 ms items is 25 per task, capped at a quarter of each worker's share
+    cap = -(-100 // (4 * 2))
+    assert max(sizes) == cap
+    assert len(sizes) < 20  # one task per item would be 100
+
+
+def test_chunk_sizer_rules():
+    from toolwatch.parallel import MAX_AUTO_CHUNK, _ChunkSizer
+
+    fixed = _ChunkSizer(7, 0.25, 2, 1000)
+    fixed.record(7, 100.0)
+    assert fixed.next() == 7
+    auto = _ChunkSizer(None, 0.25, 2, None)
+    assert auto.next() == 1
+    auto.record(1, 5.0)  # a slow first item (worker start-up): stays at one
+    assert auto.next() == 1
+    auto.record(1, 0.001)  # then fast items: grows at most fourfold per task
+    assert auto.next() == 4
+    for _ in range(10):
+        auto.record(auto.next(), auto.next() * 0.001)
+    assert auto.next() == 250  # 0.25 s / 1 ms
+    auto.record(1, 1e-9)
+    assert auto.next() == MAX_AUTO_CHUNK

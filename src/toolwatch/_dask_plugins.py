@@ -17,16 +17,21 @@ class BlasCap(WorkerPlugin):
 
     name = "toolwatch-blas-threads"
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int | str) -> None:
         self.n = n
         self._limit: Any = None
 
     def setup(self, worker: Any) -> None:
+        from toolwatch.parallel import resolve_blas_threads
+
+        cap = resolve_blas_threads(self.n)  # "auto": against the worker's environment
+        if cap is None:
+            return
         import numpy  # noqa: F401
         import scipy.linalg  # noqa: F401
         from threadpoolctl import threadpool_limits
 
-        self._limit = threadpool_limits(limits=self.n)
+        self._limit = threadpool_limits(limits=cap)
 
     def teardown(self, worker: Any) -> None:
         if self._limit is not None:

@@ -11,9 +11,20 @@ ProcessExecutor   -- a local pool of worker processes (``concurrent.futures``, s
 DaskExecutor      -- a Dask distributed cluster: a scheduler address or a LocalCluster
 get_executor      -- build one of them by name
 
+BLAS threads
+------------
+resolve_blas_threads -- the cap a worker applies: ``"auto"`` is 1 unless the user set one
+limit_blas_threads   -- context manager: the same cap for work run in this process
+BLAS_ENV_VARS        -- the environment variables that count as the user's setting
+
 Every executor yields ``fn(item)`` in the order of ``items``, pulls ``items`` lazily and
 keeps only a bounded number of them in flight, so an iterator over the segments of a long
-recording is never materialised. An exception raised by ``fn`` is re-raised by the
+recording is never materialised. Without a ``chunksize`` the items are grouped into tasks
+of about :attr:`Executor.task_seconds` of work each, so a short function is not dominated
+by the per-task cost. The work runs with one BLAS/OpenMP thread per worker (in this
+process too) unless the user set the thread count (:data:`BLAS_ENV_VARS`): toolwatch
+parallelises over segments, and BLAS threads inside each small segment only fight the
+workers for the cores. An exception raised by ``fn`` is re-raised by the
 iterator; callers that want to go on after a failing item catch it inside ``fn``.
 ``fn`` and the items must be picklable (module-level functions, plain objects) for the
 process and Dask executors.
@@ -27,9 +38,13 @@ References
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import os
+import sys
+import threading
+import time
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -39,7 +54,8 @@ from typing import Any, TypeVar
 
 from toolwatch._errors import ToolwatchError
 
-__all__ = ["DaskExecutor", "Executor", "ProcessExecutor", "SerialExecutor", "get_executor"]
+__all__ = ["BLAS_ENV_VARS", "DaskExecutor", "Executor", "ProcessExecutor", "SerialExecutor",
+           "available_cores", "get_executor", "limit_blas_threads", "resolve_blas_threads"]
 
 logger = logging.getLogger(__name__)
 
@@ -58,40 +74,202 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _apply_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> list[Any]:
-    """Apply ``fn`` to every item of one chunk (runs on the worker)."""
-    return [fn(item) for item in chunk]
+def _apply_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> tuple[list[Any], float]:
+    """Apply ``fn`` to every item of one chunk (runs on the worker); also its CPU-bound
+    wall time on the worker, which sizes the next chunks."""
+    t0 = time.perf_counter()
+    out = [fn(item) for item in chunk]
+    return out, time.perf_counter() - t0
+
+
+#: Environment variables through which a user sets the BLAS/OpenMP thread count; when any
+#: of them is set, ``blas_threads="auto"`` leaves the libraries alone.
+BLAS_ENV_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                 "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
+
+BlasThreads = int | str | None
+
+
+def resolve_blas_threads(blas_threads: BlasThreads = "auto") -> int | None:
+    """The BLAS/OpenMP thread cap a worker applies: ``"auto"`` is 1 unless the user set one.
+
+    Parameters
+    ----------
+    blas_threads : int, "auto" or None
+        ``"auto"`` (the executors' default): 1 thread, unless one of
+        :data:`BLAS_ENV_VARS` is set in this process's environment, which is then left to
+        the libraries (None). An int caps at that many threads; None never caps.
+
+    Returns
+    -------
+    int or None
+        The cap, or None for the libraries' own setting.
+    """
+    if blas_threads is None:
+        return None
+    if blas_threads == "auto":
+        return None if any(os.environ.get(v) for v in BLAS_ENV_VARS) else 1
+    if isinstance(blas_threads, bool) or not isinstance(blas_threads, int) or (
+        blas_threads < 1
+    ):
+        raise ToolwatchError(
+            f"blas_threads must be a positive integer, 'auto' or None, got {blas_threads!r}"
+        )
+    return blas_threads
+
+
+class _ProcessBlasCap:
+    """A process-wide BLAS/OpenMP cap shared by the threads that run work in it.
+
+    OpenBLAS's thread pool is process-wide, and threadpoolctl lets only the thread that
+    set a limit change it again (the others' calls are ignored while it holds it). So
+    the first thread to run work sets the cap and owns it; the cap stays while any
+    thread runs work and is restored when the owner is the last to leave (if another
+    thread leaves last, the cap stays on until the owner next finishes last: a process
+    running segments keeps one thread). The scan of the loaded libraries (about a
+    millisecond, a tenth of a small segment's work) is kept and redone only when modules
+    were imported since, which may have loaded new ones; setting the cap then costs
+    microseconds.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._users = 0
+        self._limit: Any = None
+        self._owner: threading.Thread | None = None
+        self._controller: Any = None
+        self._n_modules = -1
+
+    def _get_controller(self) -> Any:
+        if self._controller is None or len(sys.modules) != self._n_modules:
+            import numpy  # noqa: F401 - threadpoolctl caps only loaded libraries
+            import scipy.linalg  # noqa: F401
+            from threadpoolctl import ThreadpoolController
+
+            self._controller = ThreadpoolController()
+            self._n_modules = len(sys.modules)
+        return self._controller
+
+    @contextlib.contextmanager
+    def hold(self, n: int | None) -> Iterator[None]:
+        if n is None:
+            yield
+            return
+        with self._lock:
+            if self._limit is None:
+                self._limit = self._get_controller().limit(limits=n)
+                self._limit.__enter__()  # this thread owns the OpenBLAS limit
+                self._owner = threading.current_thread()
+            self._users += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._users -= 1
+                if self._users == 0 and self._owner is threading.current_thread():
+                    self._limit.__exit__(None, None, None)
+                    self._limit = self._owner = None
+
+
+_IN_PROCESS_CAP = _ProcessBlasCap()
+
+
+def limit_blas_threads(
+    blas_threads: BlasThreads = "auto",
+) -> contextlib.AbstractContextManager[None]:
+    """Context manager: cap this process's BLAS/OpenMP pools while work over segments runs.
+
+    What :class:`SerialExecutor` does around each chunk, for code that runs segments in
+    this process without an executor. Nested and concurrent uses (threads) share one cap.
+
+    Parameters
+    ----------
+    blas_threads : int, "auto" or None
+        See :func:`resolve_blas_threads`.
+
+    Examples
+    --------
+    >>> from toolwatch.parallel import limit_blas_threads
+    >>> with limit_blas_threads():
+    ...     pass
+    """
+    return _IN_PROCESS_CAP.hold(resolve_blas_threads(blas_threads))
 
 
 _BLAS_LIMIT: list[Any] = []
 
 
-def _limit_blas_threads(n: int | None) -> None:
+def _limit_blas_threads(n: BlasThreads) -> None:
     """Worker initializer: cap the BLAS/OpenMP thread pools for the worker's lifetime.
 
+    ``"auto"`` is resolved here, in the worker, against the worker's environment.
     threadpoolctl limits the libraries already loaded, so NumPy's and SciPy's BLAS are
     loaded first.
     """
-    if n is not None:
+    cap = resolve_blas_threads(n)
+    if cap is not None:
         import numpy  # noqa: F401
         import scipy.linalg  # noqa: F401
         from threadpoolctl import threadpool_limits
 
-        _BLAS_LIMIT.append(threadpool_limits(limits=n))
+        _BLAS_LIMIT.append(threadpool_limits(limits=cap))
 
 
-def _chunks(items: Iterable[T], size: int) -> Iterator[list[T]]:
-    it = iter(items)
-    while chunk := list(itertools.islice(it, size)):
-        yield chunk
-
-
-def _check_chunksize(chunksize: int | None) -> int:
+def _check_chunksize(chunksize: int | None) -> int | None:
     if chunksize is None:
-        return 1
+        return None
     if isinstance(chunksize, bool) or not isinstance(chunksize, int) or chunksize < 1:
         raise ToolwatchError(f"chunksize must be a positive integer, got {chunksize!r}")
     return chunksize
+
+
+class _ChunkSizer:
+    """How many items the next task carries.
+
+    A given ``chunksize`` is used as it is. Without one (``None``) the first task carries
+    one item and later tasks as many as fill ``task_seconds`` of worker time at the
+    per-item time measured on the workers (the last chunk's, growing at most fourfold per
+    task so that a worker's start-up or a slow first item does not make the chunks too
+    small for long), at most :data:`MAX_AUTO_CHUNK` items and, when the number of items is
+    known, at most a quarter of each worker's share, so that the last tasks still spread
+    over the workers (joblib's ``batch_size="auto"`` works the same way).
+    """
+
+    def __init__(self, chunksize: int | None, task_seconds: float, n_workers: int,
+                 n_items: int | None) -> None:
+        self.fixed = _check_chunksize(chunksize)
+        self.task_seconds = task_seconds
+        self.size = 1
+        self.cap = MAX_AUTO_CHUNK
+        if n_items is not None:
+            self.cap = max(1, min(self.cap, -(-n_items // (4 * max(1, n_workers)))))
+
+    def next(self) -> int:
+        return self.fixed if self.fixed is not None else self.size
+
+    def record(self, n_items: int, seconds: float) -> None:
+        if self.fixed is not None or n_items == 0:
+            return
+        per_item = max(seconds / n_items, 1e-6)
+        ideal = int(self.task_seconds / per_item)
+        self.size = max(1, min(ideal, 4 * self.size, self.cap))
+
+
+#: Largest chunk ``chunksize=None`` makes (bounds what a chunk holds in memory).
+MAX_AUTO_CHUNK = 256
+
+
+def _chunks(items: Iterable[T], sizer: _ChunkSizer) -> Iterator[list[T]]:
+    it = iter(items)
+    while chunk := list(itertools.islice(it, sizer.next())):
+        yield chunk
+
+
+def _n_items(items: Iterable[Any]) -> int | None:
+    try:
+        return len(items)  # type: ignore[arg-type]
+    except TypeError:
+        return None
 
 
 def _check_n_workers(n_workers: int | None) -> int:
@@ -135,8 +313,11 @@ class Executor(ABC):
             The items; consumed lazily, at most a few chunks per worker ahead of the
             results already yielded.
         chunksize : int, optional
-            Items sent to a worker in one task (default 1). Larger chunks amortise the
-            per-task overhead of short functions.
+            Items sent to a worker in one task. Default: sized automatically, from one
+            item to as many as fill :attr:`task_seconds` of worker time at the per-item
+            time measured on the workers (one item per chunk in this process), so that
+            the per-task cost (inter-process transfer, Dask's scheduler) is amortised
+            without the caller having to choose.
         progress : callable, optional
             Called with the number of items just finished each time results are yielded
             (e.g. ``lambda n: bar.advance(task, n)``).
@@ -161,26 +342,28 @@ class Executor(ABC):
     ) -> None:
         self.close()
 
+    #: Worker seconds a task aims at with ``chunksize=None`` (see :class:`_ChunkSizer`).
+    task_seconds: float = 0.25
+
     def _ordered(
         self,
         submit: Callable[[list[Any]], Any],
-        result: Callable[[Any], list[R]],
+        result: Callable[[Any], tuple[list[R], float]],
         items: Iterable[T],
         chunksize: int | None,
         progress: Callable[[int], None] | None,
     ) -> Iterator[R]:
         """Submit chunks through ``submit``, keep a bounded window, yield in input order."""
-        size = _check_chunksize(chunksize)
+        sizer = _ChunkSizer(chunksize, self.task_seconds, self.n_workers, _n_items(items))
         window = max(1, _PENDING_PER_WORKER * self.n_workers)
         pending: deque[Any] = deque()
-        chunks = _chunks(items, size)
         try:
-            for chunk in chunks:
+            for chunk in _chunks(items, sizer):
                 pending.append(submit(chunk))
                 if len(pending) >= window:
-                    yield from self._pop(pending, result, progress)
+                    yield from self._pop(pending, result, progress, sizer)
             while pending:
-                yield from self._pop(pending, result, progress)
+                yield from self._pop(pending, result, progress, sizer)
         finally:
             for future in pending:
                 future.cancel()
@@ -188,10 +371,12 @@ class Executor(ABC):
     @staticmethod
     def _pop(
         pending: deque[Any],
-        result: Callable[[Any], list[R]],
+        result: Callable[[Any], tuple[list[R], float]],
         progress: Callable[[int], None] | None,
+        sizer: _ChunkSizer,
     ) -> Iterator[R]:
-        out = result(pending.popleft())
+        out, seconds = result(pending.popleft())
+        sizer.record(len(out), seconds)
         if progress is not None:
             progress(len(out))
         yield from out
@@ -200,6 +385,16 @@ class Executor(ABC):
 class SerialExecutor(Executor):
     """Run everything in this process, one item after another (the reference result).
 
+    Parameters
+    ----------
+    blas_threads : int, "auto" or None
+        Threads this process's BLAS/OpenMP libraries may use while ``fn`` runs (default
+        ``"auto"``: 1 unless the user set :data:`BLAS_ENV_VARS`; see
+        :func:`resolve_blas_threads`). The work is parallel over segments, not inside
+        one: BLAS threads on these small matrices cost CPU (3x per segment measured
+        through the CLI) and save no wall time. The cap holds only while ``fn`` runs,
+        not while the caller handles the results.
+
     Examples
     --------
     >>> from toolwatch.parallel import SerialExecutor
@@ -207,8 +402,10 @@ class SerialExecutor(Executor):
     [1, 2, 3]
     """
 
-    def __init__(self) -> None:
+    def __init__(self, blas_threads: BlasThreads = "auto") -> None:
         self.n_workers = 1
+        self.blas_threads = blas_threads
+        resolve_blas_threads(blas_threads)  # reject a bad value here, not in map
 
     def map(
         self,
@@ -218,9 +415,11 @@ class SerialExecutor(Executor):
         chunksize: int | None = None,
         progress: Callable[[int], None] | None = None,
     ) -> Iterator[R]:
-        size = _check_chunksize(chunksize)
-        for chunk in _chunks(items, size):
-            out = _apply_chunk(fn, chunk)
+        # in this process there is no per-task cost to amortise: one item per chunk by default
+        sizer = _ChunkSizer(1 if chunksize is None else chunksize, 0.0, 1, None)
+        for chunk in _chunks(items, sizer):
+            with limit_blas_threads(self.blas_threads):
+                out, _ = _apply_chunk(fn, chunk)
             if progress is not None:
                 progress(len(out))
             yield from out
@@ -240,10 +439,11 @@ class ProcessExecutor(Executor):
         How workers start. ``"spawn"`` (default) starts clean interpreters, safe whatever
         threads the parent runs (progress bars, Dask, BLAS); each worker then imports
         toolwatch once, which costs about a second per pool, not per item.
-    blas_threads : int or None
-        Threads each worker's BLAS/OpenMP libraries may use (default 1, through
-        threadpoolctl): with one item per worker per core, more threads only oversubscribe
-        the cores. None leaves the libraries' defaults.
+    blas_threads : int, "auto" or None
+        Threads each worker's BLAS/OpenMP libraries may use, through threadpoolctl
+        (default ``"auto"``: 1 unless the user set :data:`BLAS_ENV_VARS`, which the
+        workers inherit): with one item per worker per core, more threads only
+        oversubscribe the cores. None leaves the libraries' defaults.
 
     Notes
     -----
@@ -254,9 +454,10 @@ class ProcessExecutor(Executor):
 
     def __init__(
         self, n_workers: int | None = None, start_method: str = "spawn",
-        blas_threads: int | None = 1,
+        blas_threads: BlasThreads = "auto",
     ) -> None:
         self.n_workers = _check_n_workers(n_workers)
+        resolve_blas_threads(blas_threads)
         self.blas_threads = blas_threads
         if start_method not in ("spawn", "forkserver", "fork"):
             raise ToolwatchError(
@@ -287,7 +488,7 @@ class ProcessExecutor(Executor):
     ) -> Iterator[R]:
         pool = self._get_pool()
 
-        def submit(chunk: list[Any]) -> Future[list[R]]:
+        def submit(chunk: list[Any]) -> Future[tuple[list[R], float]]:
             return pool.submit(_apply_chunk, fn, chunk)
 
         return self._ordered(submit, Future.result, items, chunksize, progress)
@@ -317,10 +518,11 @@ class DaskExecutor(Executor):
         process (faster to start; the GIL then limits pure-Python work).
     threads_per_worker : int
         Local cluster only: threads per worker (default 1, one segment at a time).
-    blas_threads : int or None
-        Threads each worker process's BLAS/OpenMP libraries may use (default 1, through
-        threadpoolctl, as for :class:`ProcessExecutor`), installed on every worker by a
-        worker plugin. None leaves the workers' own settings. With ``processes=False``
+    blas_threads : int, "auto" or None
+        Threads each worker process's BLAS/OpenMP libraries may use (default ``"auto"``,
+        resolved in each worker against its own environment, as for
+        :class:`ProcessExecutor`), installed on every worker by a worker plugin. None
+        leaves the workers' own settings. With ``processes=False``
         the workers are threads of this process and share its libraries: nothing is
         capped then.
     timeout : float
@@ -328,9 +530,15 @@ class DaskExecutor(Executor):
 
     Notes
     -----
-    Items are sent to the workers with the tasks, so each chunk travels once; results come
-    back as each chunk finishes and are yielded in input order.
+    ``fn`` is scattered to the workers once per :meth:`map` (not sent with every task);
+    the items travel with the tasks, each chunk once, and results come back as each chunk
+    finishes and are yielded in input order. Tasks aim at :attr:`task_seconds` of work
+    (0.5 s; Dask's per-task cost is a few milliseconds), so many snapshots share a task.
+    A task reads its snapshots from the files named in its items: on a cluster, put the
+    recordings on a folder every worker sees under the same path.
     """
+
+    task_seconds = 0.5
 
     def __init__(
         self,
@@ -340,10 +548,11 @@ class DaskExecutor(Executor):
         processes: bool = True,
         threads_per_worker: int = 1,
         timeout: float = 10.0,
-        blas_threads: int | None = 1,
+        blas_threads: BlasThreads = "auto",
     ) -> None:
         from distributed import Client, LocalCluster
 
+        resolve_blas_threads(blas_threads)
         self.address = address
         self.blas_threads = blas_threads
         self._cluster: Any = None
@@ -386,16 +595,24 @@ class DaskExecutor(Executor):
         progress: Callable[[int], None] | None = None,
     ) -> Iterator[R]:
         client = self.client
+        # the function travels once to each worker, not with every task
+        fn_future = client.scatter(fn, broadcast=True, hash=False)
 
         def submit(chunk: list[Any]) -> Any:
-            return client.submit(_apply_chunk, fn, chunk, pure=False)
+            return client.submit(_apply_chunk, fn_future, chunk, pure=False)
 
-        def result(future: Any) -> list[R]:
-            out: list[R] = future.result()
+        def result(future: Any) -> tuple[list[R], float]:
+            out: tuple[list[R], float] = future.result()
             future.release()
             return out
 
-        return self._ordered(submit, result, items, chunksize, progress)
+        def run() -> Iterator[R]:
+            try:
+                yield from self._ordered(submit, result, items, chunksize, progress)
+            finally:
+                fn_future.release()
+
+        return run()
 
     def close(self) -> None:
         self.client.close()
@@ -409,7 +626,8 @@ class DaskExecutor(Executor):
 
 
 def get_executor(
-    kind: str = "serial", n_workers: int | None = None, address: str | None = None
+    kind: str = "serial", n_workers: int | None = None, address: str | None = None,
+    *, blas_threads: BlasThreads = "auto",
 ) -> Executor:
     """Build an executor by name.
 
@@ -423,6 +641,9 @@ def get_executor(
         ``"serial"``.
     address : str, optional
         Dask scheduler address (``tcp://HOST:PORT``); only with ``kind="dask"``.
+    blas_threads : int, "auto" or None
+        BLAS/OpenMP threads per worker (:func:`resolve_blas_threads`; default 1 unless the
+        user set :data:`BLAS_ENV_VARS`).
 
     Returns
     -------
@@ -444,11 +665,11 @@ def get_executor(
                 f"the serial executor runs 1 worker, got n_workers={n_workers!r}; "
                 "use kind='processes' for more"
             )
-        return SerialExecutor()
+        return SerialExecutor(blas_threads=blas_threads)
     if kind == "processes":
-        return ProcessExecutor(n_workers)
+        return ProcessExecutor(n_workers, blas_threads=blas_threads)
     if kind == "dask":
-        return DaskExecutor(address, n_workers)
+        return DaskExecutor(address, n_workers, blas_threads=blas_threads)
     raise ToolwatchError(
         f"unknown executor kind {kind!r}; use 'serial', 'processes' or 'dask'"
     )

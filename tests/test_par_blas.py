@@ -1,0 +1,100 @@
+"""One BLAS thread per worker wherever toolwatch runs segments, unless the user sets it."""
+
+import threading
+
+import pytest
+from threadpoolctl import threadpool_info
+
+from toolwatch._errors import ToolwatchError
+from toolwatch.parallel import (
+    BLAS_ENV_VARS,
+    ProcessExecutor,
+    SerialExecutor,
+    get_executor,
+    limit_blas_threads,
+    resolve_blas_threads,
+)
+
+
+def _threads(_=None):
+    """The thread counts of every BLAS/OpenMP pool loaded in the calling process."""
+    import numpy  # noqa: F401
+    import scipy.linalg  # noqa: F401
+
+    return sorted({pool["num_threads"] for pool in threadpool_info()})
+
+
+@pytest.fixture
+def no_user_setting(monkeypatch):
+    for var in BLAS_ENV_VARS:
+        monkeypatch.delenv(var, raising=False)
+
+
+def test_auto_is_one_thread_unless_the_user_set_one(no_user_setting, monkeypatch):
+    assert resolve_blas_threads() == 1
+    assert resolve_blas_threads(3) == 3
+    assert resolve_blas_threads(None) is None
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    assert resolve_blas_threads("auto") is None
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "one"])
+def test_bad_blas_threads_is_a_one_line_error(bad):
+    with pytest.raises(ToolwatchError, match="blas_threads must be a positive integer"):
+        SerialExecutor(blas_threads=bad)
+
+
+def test_serial_executor_caps_blas_inside_fn_and_restores_it(no_user_setting):
+    before = _threads()
+    assert list(SerialExecutor().map(_threads, [0, 1])) == [[1], [1]]
+    with get_executor("serial") as ex:  # what the CLI builds for --workers 1
+        assert list(ex.map(_threads, [0])) == [[1]]
+    assert _threads() == before
+
+
+def test_serial_executor_leaves_a_user_setting(monkeypatch):
+    before = _threads()
+    monkeypatch.setenv("OMP_NUM_THREADS", "4")
+    assert list(SerialExecutor().map(_threads, [0])) == [before]
+    assert list(SerialExecutor(blas_threads=None).map(_threads, [0])) == [before]
+
+
+def test_concurrent_users_share_one_cap(no_user_setting):
+    """Threads (the service's request handlers) entering and leaving in any order."""
+    before = _threads()
+    inside, entered, go = [], threading.Event(), threading.Event()
+    first = limit_blas_threads()
+    first.__enter__()
+
+    def second():
+        with limit_blas_threads():
+            entered.set()
+            go.wait(5)
+            inside.append(_threads())
+
+    t = threading.Thread(target=second)
+    t.start()
+    entered.wait(5)
+    first.__exit__(None, None, None)  # the first user leaves while the second still runs
+    go.set()
+    t.join(5)
+    assert inside == [[1]]  # still capped after the first left
+    with limit_blas_threads():  # another thread left last: the cap stayed on
+        assert _threads() == [1]
+    assert _threads() == before  # restored once its owner left last
+    t = threading.Thread(target=lambda: inside.append(list(SerialExecutor().map(_threads, [0]))))
+    t.start()
+    t.join(5)
+    assert inside[-1] == [[1]]  # a new thread's work is capped too
+    assert _threads() == before
+
+
+def test_process_workers_inherit_a_user_setting(monkeypatch):
+    """With OPENBLAS_NUM_THREADS set the workers keep it (the pool does not cap them)."""
+    for var in BLAS_ENV_VARS:
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    with ProcessExecutor(n_workers=1) as ex:
+        assert list(ex.map(_threads, [0])) == [[2]]
+    with ProcessExecutor(n_workers=1, blas_threads=1) as ex:  # an explicit cap still caps
+        assert list(ex.map(_threads, [0])) == [[1]]
