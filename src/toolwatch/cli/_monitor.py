@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
+from toolwatch._errors import ToolwatchError
 from toolwatch.cli._common import app, check_figure_path, emit_json
 
 
@@ -36,15 +38,22 @@ def train(
                                  help="Singular in-control covariance: raise or drop."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
-    """Train a monitor on part of a feature table and save it to one JSON file."""
+    """Train a monitor on part of a feature table and save it to one JSON file.
+
+    The file also holds the table's extractor configuration, channels and segmentation,
+    so `watch` and the service need nothing else.
+    """
+    from toolwatch.features import read_features_config
+    from toolwatch.features._query import check_query
     from toolwatch.monitor._tables import train_on_table, train_summary
 
+    check_query(features, train_where, "--train-where")
     n_comp = int(components) if components >= 1 else components
     mon, sel = train_on_table(features, train_where, tool, group_by, chart=chart,
                               pca=not no_pca,
                               n_components=n_comp, window=window, scale=scale, limit=limit,
                               alpha=alpha, run_length=run_length, singular=singular)
-    mon.save(out)
+    mon.save(out, extra={"extraction": read_features_config(features).get("extraction")})
     summary = {**train_summary(mon, sel), "monitor": str(out)}
     rep = summary["arl_report"]
     drift = mon.training_check_.get("warning")
@@ -101,6 +110,7 @@ def monitor_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Score a feature table with a trained monitor: statistic, limit, alarm, causes."""
+    from toolwatch.features._query import check_query
     from toolwatch.monitor import Monitor
     from toolwatch.monitor._tables import contribution_summary, monitor_summary, monitor_table
 
@@ -108,6 +118,8 @@ def monitor_cmd(
                          (heatmap_png, "--heatmap")):
         check_figure_path(path, option)
     mon = Monitor.load(monitor_file)
+    check_query(features, where, "--where")
+    _check_same_extractor(mon, features, monitor_file)
     res, sel = monitor_table(mon, features, where, tool)
     summary = monitor_summary(res, sel)
     summary["contributions"], contrib = contribution_summary(mon, sel, res)
@@ -152,3 +164,22 @@ def monitor_cmd(
     top = ", ".join(f"{t['feature']} {t['value']:.3g}" for t in c["top"][:5])
     typer.echo(f"largest contributions to {mon.chart} {c['statistic']:.4g} at sample "
                f"{c['index']}: {top}")
+
+
+def _check_same_extractor(mon: Any, features: Path, monitor_file: Path) -> None:
+    """Refuse a table extracted with another configuration than the monitor's training."""
+    from toolwatch.features import read_features_config
+
+    trained = getattr(mon, "extractor_", None)
+    table = read_features_config(features).get("config")
+    if not isinstance(trained, dict) or not isinstance(table, dict) or trained == table:
+        return
+    if trained.get("kind") != table.get("kind"):
+        diff = f"features {table.get('kind')!r}, trained on {trained.get('kind')!r}"
+    else:
+        keys = sorted(k for k in set(trained) | set(table) if trained.get(k) != table.get(k))
+        diff = "; ".join(f"{k} {table.get(k)!r}, trained on {trained.get(k)!r}"
+                         for k in keys[:3])
+    raise ToolwatchError(f"{features.name} was extracted with another configuration than "
+                         f"{monitor_file.name} was trained on ({diff}); extract it with the "
+                         "training table's settings or train on this table")

@@ -25,7 +25,8 @@ from typing import Any
 
 from toolwatch._errors import DataError, FileFormatError
 
-__all__ = ["BAND_FRACTION", "STANDARD_MODEL_RATES", "ExtractConfig", "config_from_cli",
+__all__ = ["BAND_FRACTION", "READING_KEYS", "STANDARD_MODEL_RATES", "ExtractConfig",
+           "config_from_cli", "config_keys",
            "extractor_from_mapping", "load_config", "model_rate_for", "recording_rates"]
 
 #: Model rates the default picks from (Hz): the paper's 51.2 kHz / 20 and the binary and
@@ -38,6 +39,8 @@ STANDARD_MODEL_RATES = (2560.0, 2048.0, 2000.0, 1280.0, 1024.0, 1000.0, 640.0, 5
 BAND_FRACTION = 0.4
 
 _FEATURES = ("nofrf", "stats")
+#: Keys that say how recordings are read and cut, not how features are computed.
+READING_KEYS = ("length", "every", "input", "output", "fs")
 #: Keys that only the NOFRF features use (an error with features = "stats").
 _NOFRF_KEYS = ("band", "orders", "model_rate", "amplitude", "amplitude_fraction", "lags",
                "degree", "terms", "structure", "log", "scaling", "resolution", "duration")
@@ -403,6 +406,11 @@ def model_rate_for(fs: float, where: str = "") -> float:
 
 def load_config(path: str | os.PathLike[str]) -> ExtractConfig:
     """Read an extractor configuration from a TOML file (keys of :class:`ExtractConfig`)."""
+    return ExtractConfig.from_mapping(config_keys(path), source=Path(path).name)
+
+
+def config_keys(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The keys a TOML configuration file sets (checked), without the defaults."""
     p = Path(path)
     if not p.is_file():
         raise FileFormatError(f"no configuration file at {p}; write a TOML file with the "
@@ -412,7 +420,8 @@ def load_config(path: str | os.PathLike[str]) -> ExtractConfig:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise FileFormatError(f"{p.name} is not a TOML file ({' '.join(str(exc).split())});"
                               " write key = value lines, e.g. orders = 3") from None
-    return ExtractConfig.from_mapping(doc, source=p.name)
+    ExtractConfig.from_mapping(doc, source=p.name)  # the checks, with the file's name
+    return dict(doc)
 
 
 def config_from_cli(config_path: str | os.PathLike[str] | None = None, **flags: Any

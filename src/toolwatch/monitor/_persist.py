@@ -1,10 +1,14 @@
 """The monitor file: one JSON document holding everything a trained monitor scores with.
 
-``"format": "toolwatch.monitor/1"``. Besides the fitted state, the file has two opaque
+``"format": "toolwatch.monitor/1"``. Besides the fitted state, the file has three opaque
 slots that other stages fill: ``extractor`` (the feature extractor's configuration, as
-the feature table's Parquet metadata carries it) and ``wear_estimate`` (the wear
-regression of ``monitor/_wear.py``). Keys a file lacks load as their defaults, so files
-written before a slot existed still load.
+the feature table's Parquet metadata carries it), ``extraction`` (how the training
+recordings were read and cut: ``{"channels", "fs", "length", "every"}``, the table's
+``extraction`` entry) and ``wear_estimate`` (the wear regression of
+``monitor/_wear.py``). With the first two a monitor file is self-contained: ``watch``
+and the service cut the same snapshots and compute the same features as training.
+Keys a file lacks load as their defaults, so files written before a slot existed still
+load.
 """
 
 from __future__ import annotations
@@ -64,6 +68,7 @@ def monitor_to_dict(mon: Monitor) -> dict[str, Any]:
         else {"between": np.asarray(mon.between_round_covariance_).tolist(),
               "within": np.asarray(mon.within_round_covariance_).tolist()},
         "extractor": getattr(mon, "extractor_", None),
+        "extraction": getattr(mon, "extraction_", None),
         "wear_estimate": getattr(mon, "wear_estimate_", None),
     }
 
@@ -120,6 +125,7 @@ def monitor_from_dict(cls: type[Monitor], d: dict[str, Any]) -> Monitor:
         mon.between_round_covariance_ = None if rc is None else np.asarray(rc["between"], float)
         mon.within_round_covariance_ = None if rc is None else np.asarray(rc["within"], float)
         mon.extractor_ = d.get("extractor")
+        setattr(mon, "extraction_", d.get("extraction"))  # noqa: B010 - slot of this file
         mon.wear_estimate_ = d.get("wear_estimate")
     except (KeyError, TypeError, ValueError) as exc:
         raise FileFormatError(
@@ -137,13 +143,16 @@ def save_monitor(path: str | Path, mon: Monitor, extra: dict[str, Any] | None = 
     mon : Monitor
         A fitted monitor.
     extra : dict, optional
-        Top-level slots to set before writing: ``"extractor"`` and ``"wear_estimate"``
-        (opaque JSON dicts, stored as ``mon.extractor_`` / ``mon.wear_estimate_``); any
-        other key goes into ``mon.extra_``.
+        Top-level slots to set before writing: ``"extractor"``, ``"extraction"`` and
+        ``"wear_estimate"`` (opaque JSON dicts, stored as ``mon.extractor_`` /
+        ``mon.extraction_`` / ``mon.wear_estimate_``); any other key goes into
+        ``mon.extra_``.
     """
     for key, value in (extra or {}).items():
         if key == "extractor":
             mon.extractor_ = value
+        elif key == "extraction":
+            setattr(mon, "extraction_", value)  # noqa: B010 - slot of this file
         elif key == "wear_estimate":
             mon.wear_estimate_ = value
         else:

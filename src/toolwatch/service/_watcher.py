@@ -4,6 +4,11 @@ For shops without network integration: each new ``.npy`` (``(2, n)`` array) or `
 file is one segment, scored by the same :class:`MonitoringEngine` and kept in the same
 database as posted segments. The segment id is the file name, so restarting the watcher
 (which first scores the files already there) changes nothing for files scored before.
+
+With a segmentation (``length``, ``every``: a trained monitor file's ``extraction``, see
+:func:`monitor_extraction`) each file is a recording in any format
+:func:`toolwatch.io.read` reads, cut into the same snapshots as the training table; each
+snapshot is one segment, id ``"<file name>#<k>"``.
 A file is read when the writer closes it (inotify) or when its size and modification
 time have not changed for ``settle`` seconds; files are scored in name order (a DAQ
 numbers its segments), so a complete file waits for an earlier one still being written.
@@ -27,7 +32,7 @@ from toolwatch.service._auth import ensure_machine
 from toolwatch.service._engine import MonitoringEngine
 from toolwatch.service._results import SegmentResult
 from toolwatch.service._storage import Storage, lives, machines
-from toolwatch.service._upload import UploadLimits, parse_segment
+from toolwatch.service._upload import UploadLimits, parse_segment, segment_digest
 
 logger = logging.getLogger(__name__)
 
@@ -54,6 +59,13 @@ class FolderWatcher:
         cannot be scored.
     limits : UploadLimits
         The same limits as for posted segments.
+    length, every : float, optional
+        Snapshot length and spacing in s: each file is a recording cut into snapshots
+        (:meth:`toolwatch.io.Recording.segments`), as the training table's were. None
+        (default): each file is one segment.
+    channels : (str, str), optional
+        Input and output channel of the recordings (with ``length``; default the file's
+        roles or the life's TDMS channels).
     """
 
     def __init__(
@@ -67,6 +79,9 @@ class FolderWatcher:
         settle: float = 0.5,
         on_result: Callable[[Any], None] | None = None,
         limits: UploadLimits | None = None,
+        length: float | None = None,
+        every: float | None = None,
+        channels: tuple[str, str] | None = None,
     ) -> None:
         self.engine = engine
         self.directory = Path(directory)
@@ -78,6 +93,10 @@ class FolderWatcher:
         self.settle = settle
         self.on_result = on_result
         self.limits = limits or UploadLimits()
+        if (length is None) != (every is None):
+            raise ToolwatchError("give the snapshot length and every together, or neither")
+        self.length, self.every, self.channels = length, every, channels
+        self.suffixes = SUFFIXES if length is None else _recording_suffixes()
         self._pending: dict[Path, tuple[float, int, float]] = {}
         self._ready: set[Path] = set()
         self._lock = threading.Lock()
@@ -98,7 +117,8 @@ class FolderWatcher:
                 settled = now - path.stat().st_mtime > self.settle
             except FileNotFoundError:
                 continue
-            if settled and path.suffix.lower() in SUFFIXES and not path.name.startswith("."):
+            if settled and path.suffix.lower() in self.suffixes \
+                    and not path.name.startswith("."):
                 self._score(path)
             else:
                 self._saw(path)
@@ -127,14 +147,14 @@ class FolderWatcher:
     def score_existing(self) -> int:
         """Score the segment files already in the folder, in name order; return the count."""
         paths = [p for p in sorted(self.directory.iterdir())
-                 if p.suffix.lower() in SUFFIXES and not p.name.startswith(".")]
+                 if p.suffix.lower() in self.suffixes and not p.name.startswith(".")]
         for path in paths:
             self._score(path)
         return len(paths)
 
     # ---------------------------------------------------------------- events
     def _saw(self, path: Path, closed: bool = False) -> None:
-        if path.suffix.lower() not in SUFFIXES or path.name.startswith("."):
+        if path.suffix.lower() not in self.suffixes or path.name.startswith("."):
             return
         with self._lock:
             if closed:
@@ -177,6 +197,9 @@ class FolderWatcher:
         return len(due)
 
     def _score(self, path: Path) -> None:
+        if self.length is not None:
+            self._score_snapshots(path)
+            return
         try:
             config = self.engine.life_config(self.machine, self.tool, self.operation)
             data = parse_segment(path.read_bytes(), self.fs, self.limits, config.channels)
@@ -192,6 +215,65 @@ class FolderWatcher:
         self.n_scored += 1
         if self.on_result is not None:
             self.on_result(result)
+
+
+    def _score_snapshots(self, path: Path) -> None:
+        """Cut a recording into the training snapshots and score each as one segment."""
+        from toolwatch.io import read
+
+        assert self.length is not None and self.every is not None
+        try:
+            config = self.engine.life_config(self.machine, self.tool, self.operation)
+            channels = self.channels or config.channels
+            at = path.stat().st_mtime
+            with read(path, channels=channels, fs=self.fs) as rec:
+                segments = list(rec.segments(self.length, self.every, on_invalid="keep"))
+        except (ToolwatchError, OSError) as exc:
+            self._failed(path, exc)
+            return
+        if not segments:
+            self._failed(path, ToolwatchError(
+                f"{path.name} is shorter than one snapshot of {self.length:g} s"))
+            return
+        for seg in segments:
+            name = Path(f"{path.name}#{seg.index}")
+            try:
+                if seg.problems:
+                    raise ToolwatchError("; ".join(seg.problems))
+                result = self.engine.score_segment(
+                    self.machine, self.tool, self.operation, name.name, seg.u, seg.y,
+                    seg.fs, segment_digest(seg.u, seg.y, seg.fs), at=at + seg.start,
+                    config=config)
+            except ToolwatchError as exc:
+                self._failed(name, exc)
+                continue
+            self.n_scored += 1
+            if self.on_result is not None:
+                self.on_result(result)
+
+    def _failed(self, path: Path, exc: Exception) -> None:
+        self.n_failed += 1
+        logger.error("%s: %s", path.name, exc)
+        if self.on_result is not None:
+            self.on_result((path, exc))
+
+
+def _recording_suffixes() -> tuple[str, ...]:
+    from toolwatch.io import supported_formats
+
+    return tuple(supported_formats())
+
+
+def monitor_extraction(monitor_text: str) -> dict[str, Any] | None:
+    """The ``extraction`` a monitor file stores (channels, fs, length, every), or None."""
+    import json
+
+    try:
+        doc = json.loads(monitor_text)
+    except json.JSONDecodeError:
+        return None
+    extraction = doc.get("extraction") if isinstance(doc, dict) else None
+    return extraction if isinstance(extraction, dict) else None
 
 
 class _Handler(FileSystemEventHandler):
