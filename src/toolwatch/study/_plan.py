@@ -63,6 +63,17 @@ def min_training_points(spec: Mapping[str, Any], n_features: int | None) -> int:
     return max(3, components + extra)
 
 
+def need_note(spec: Mapping[str, Any], n_features: int | None) -> str:
+    """What :func:`min_training_points` counted, in words: ``"8 features + window 5"``."""
+    params = {**_MONITOR_DEFAULTS, **spec}
+    if params["pca"] or n_features is None:
+        parts = "1 component or more"
+    else:
+        parts = f"{n_features} features"
+    extra = f"window {int(params['window'])}" if params["chart"] == "t2" else "2"
+    return f"{parts} + {extra}"
+
+
 def _n_features(extractor: Any) -> int | None:
     try:
         return len(extractor.names)
@@ -134,8 +145,8 @@ def _evaluate(rows: pd.DataFrame, train_where: str) -> np.ndarray:
     return mask
 
 
-def training_problem(plan: ToolPlan, train_where: str, need: int, chart: str | None = None
-                     ) -> str | None:
+def training_problem(plan: ToolPlan, train_where: str, need: int, chart: str | None = None,
+                     note: str = "components + window") -> str | None:
     """Why a tool cannot be trained (one line), or None when it can."""
     if not plan.n_train and not plan.n_monitor:
         first = f" ({plan.unreadable[0]})" if plan.unreadable else ""
@@ -151,8 +162,7 @@ def training_problem(plan: ToolPlan, train_where: str, need: int, chart: str | N
     if plan.n_train < need:
         which = f"the {chart} chart needs" if chart else "the charts need"
         return (f"tool {plan.tool} has {plan.n_train} training segments, {which} at least "
-                f"{need} (components + window); train on more layers or rounds, or use a "
-                "shorter window")
+                f"{need} ({note}); train on more layers or rounds, or use a shorter window")
     return None
 
 
@@ -199,14 +209,15 @@ def check_tools(
     """
     plans = plan_tools(manifest, train_where, length=length, every=every, channels=channels,
                        fs=fs)
-    needs = {name: min_training_points(spec, _n_features(extractors.get(spec["features"])))
-             for name, spec in charts.items()}
+    sizes = {name: _n_features(extractors.get(spec["features"])) for name, spec in charts.items()}
+    needs = {name: min_training_points(spec, sizes[name]) for name, spec in charts.items()}
     skipped: list[Skipped] = []
     whole: list[Skipped] = []
     for tool, plan in plans.items():
         base = training_problem(plan, train_where, 0)
         per_chart = {name: training_problem(plan, train_where, need,
-                                            str(charts[name].get("label", name)))
+                                            str(charts[name].get("label", name)),
+                                            need_note(charts[name], sizes[name]))
                      for name, need in needs.items()}
         failed = {name: why for name, why in per_chart.items() if why is not None}
         if base is None and not failed:
