@@ -158,6 +158,9 @@ OrdersOpt = Annotated[int | None, typer.Option("--orders", help="Highest NOFRF o
 ModelRateOpt = Annotated[float | None, typer.Option(
     "--model-rate", help="Model rate in Hz after decimation [the largest standard rate "
                          "<= the recording's: 2560, 2048, 2000, 1280, 1024, 1000, ...].")]
+DetrendOpt = Annotated[str | None, typer.Option(
+    "--detrend", help="Remove each segment's line (linear), mean (constant) or nothing "
+                      "(none) before decimating [linear].")]
 AmplitudeOpt = Annotated[str | None, typer.Option(
     "--amplitude", help="Excitation amplitude of the convergence check: operating (the "
                         "input's in-band level), paper (3/(2π)) or a number > 0 "

@@ -15,6 +15,7 @@ from toolwatch.cli._common import (
     BandOpt,
     ConfigOpt,
     DegreeOpt,
+    DetrendOpt,
     DurationOpt,
     EveryOpt,
     FeaturesOpt,
@@ -82,32 +83,77 @@ def info(
 @app.command()
 def identify(
     file: Path = typer.Argument(..., help="A recording (TDMS, MAT, HDF5, WAV/FLAC, CSV, NPY/NPZ)."),
-    input_ch: str = typer.Option(..., "--input", help="Input (spindle) channel u."),
-    output_ch: str = typer.Option(..., "--output", help="Output (base) channel y."),
+    input_ch: InputOpt = None,
+    output_ch: OutputOpt = None,
     model_out: Path | None = typer.Option(None, "-o", "--model", help="Write the model JSON."),
-    fs: float | None = typer.Option(None, "--fs", help="Sampling rate in Hz, if not stored."),
-    ny: int = typer.Option(4, "--ny", help="Maximum output lag."),
-    nu: int = typer.Option(4, "--nu", help="Maximum input lag."),
-    degree: int = typer.Option(3, "--degree", help="Polynomial degree."),
-    max_terms: int = typer.Option(20, "--max-terms", help="Most terms FROLS selects."),
+    fs: FsOpt = None,
+    config: ConfigOpt = None,
+    model_rate: ModelRateOpt = None,
+    detrend: DetrendOpt = None,
+    lags: LagsOpt = None,
+    degree: DegreeOpt = None,
+    terms: TermsOpt = None,
+    scaling: ScalingOpt = None,
+    length: LengthOpt = None,
+    every: EveryOpt = None,
+    segment: int | None = typer.Option(
+        None, "--segment", help="Identify snapshot K (of --length s every --every s), as "
+                                "extract does [the whole file]."),
+    ny: int | None = typer.Option(None, "--ny", help="Maximum output lag (as --lags NY _)."),
+    nu: int | None = typer.Option(None, "--nu", help="Maximum input lag (as --lags _ NU)."),
+    max_terms: int | None = typer.Option(None, "--max-terms", help="Same as --terms."),
     criterion: str | None = typer.Option(None, "--criterion", help="aic, bic or fpe."),
     err_tol: float | None = typer.Option(None, "--err-tol", help="Stop at 1 - sum(ERR) <= tol."),
     lam: str = typer.Option("auto", "--lambda", help="Ridge λ: 'auto' (searched) or a number."),
     as_json: bool = typer.Option(False, "--json", help="Print the model as JSON."),
 ) -> None:
-    """Identify a polynomial NARX model y <- u (FROLS + ridge) and print its term table."""
+    """Identify a polynomial NARX model y <- u (FROLS + ridge) and print its term table.
+
+    The signals are scaled, detrended and decimated exactly as `extract` does before its
+    identification (the same --config and flags), so with --segment K the model is the
+    one the extractor fits on snapshot K.
+    """
+    from toolwatch.extract import channel_properties, config_from_cli
+    from toolwatch.features import NofrfExtractor
     from toolwatch.io import read
-    from toolwatch.narx import identify as narx_identify
 
     try:
         lam_value: str | float = lam if lam == "auto" else float(lam)
     except ValueError:
         raise ToolwatchError(f"--lambda must be 'auto' or a number, got {lam!r}") from None
-    rec = read(file, channels=(input_ch, output_ch), fs=fs)
-    u, y = rec.data(0, rec.n_samples)
-    model = narx_identify(u, y, fs=rec.fs, ny=ny, nu=nu, degree=degree, max_terms=max_terms,
-                          criterion=criterion, err_tol=err_tol, lam=lam_value)
-    model.extra["source"] = {"file": str(file), "input": input_ch, "output": output_ch}
+    for given, option, other, value in (
+            (ny is not None or nu is not None, "--ny/--nu", "--lags", lags),
+            (max_terms is not None, "--max-terms", "--terms", terms)):
+        if given and value is not None:
+            raise ToolwatchError(f"give {option} or {other}, not both")
+    cfg = config_from_cli(config, model_rate=model_rate, detrend=detrend, lags=lags,
+                          degree=degree,
+                          terms=terms, scaling=scaling, length=length, every=every,
+                          input=input_ch, output=output_ch, fs=fs)
+    if cfg.channels is None:
+        raise ToolwatchError("give the input and output channels (--input, --output)")
+    options = cfg.identify_options()
+    for key, value in (("ny", ny), ("nu", nu), ("max_terms", max_terms)):
+        if value is not None:
+            options[key] = value
+    options |= {"criterion": criterion, "err_tol": err_tol, "lam": lam_value}
+    with read(file, channels=cfg.channels, fs=cfg.fs) as rec:
+        extractor = NofrfExtractor(preprocess=cfg.preprocessor(rec.fs, check_band=False),
+                                   identify=options, scaling=cfg.scaling)
+        if segment is None:
+            u, y = rec.data(0, rec.n_samples)
+            rate = rec.fs
+        else:
+            seg = rec.segment(segment, cfg.length, cfg.every)
+            if seg.problems:
+                raise ToolwatchError(f"snapshot {segment} of {file.name}: "
+                                     f"{'; '.join(seg.problems)}")
+            u, y, rate = seg.u, seg.y, seg.fs
+        model = extractor.identify_segment(u, y, rate, channel_properties(rec))
+    model.extra["source"] = {"file": str(file), "input": cfg.input, "output": cfg.output,
+                             "segment": segment, "length": cfg.length, "every": cfg.every,
+                             "preprocess": extractor.preprocess.to_config(),
+                             "scaling": cfg.to_dict()["scaling"]}
     if model_out is not None:
         model.to_json(model_out)
     if as_json:
@@ -129,6 +175,7 @@ def extract(
     band: BandOpt = None,
     orders: OrdersOpt = None,
     model_rate: ModelRateOpt = None,
+    detrend: DetrendOpt = None,
     amplitude: AmplitudeOpt = None,
     amplitude_fraction: AmplitudeFractionOpt = None,
     lags: LagsOpt = None,
@@ -182,10 +229,11 @@ def extract(
         raise ToolwatchError(f"--max-failed must be a fraction in 0..1, got {max_failed:g}")
     cfg = config_from_cli(
         config, features=features, band=band, orders=orders, model_rate=model_rate,
-        amplitude=amplitude, amplitude_fraction=amplitude_fraction, lags=lags, degree=degree,
-        terms=terms, structure=structure, log=log, scaling=scaling, resolution=resolution,
-        duration=duration, stats_channel=stats_channel, length=length, every=every,
-        input=input_ch, output=output_ch, fs=fs)
+        detrend=detrend, amplitude=amplitude, amplitude_fraction=amplitude_fraction,
+        lags=lags, degree=degree, terms=terms, structure=structure, log=log,
+        scaling=scaling, resolution=resolution, duration=duration,
+        stats_channel=stats_channel, length=length, every=every, input=input_ch,
+        output=output_ch, fs=fs)
     if cfg.features != "nofrf" and (structure_file is not None or train_where is not None):
         given = [o for o, v in (("--structure-file", structure_file),
                                 ("--train-where", train_where)) if v is not None]

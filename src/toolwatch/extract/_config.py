@@ -42,7 +42,7 @@ _FEATURES = ("nofrf", "stats")
 #: Keys that say how recordings are read and cut, not how features are computed.
 READING_KEYS = ("length", "every", "input", "output", "fs")
 #: Keys that only the NOFRF features use (an error with features = "stats").
-_NOFRF_KEYS = ("band", "orders", "model_rate", "amplitude", "amplitude_fraction", "lags",
+_NOFRF_KEYS = ("band", "orders", "model_rate", "detrend", "amplitude", "amplitude_fraction", "lags",
                "degree", "terms", "structure", "log", "scaling", "resolution", "duration")
 #: Keys of a stored extractor configuration (the feature table's and the monitor file's
 #: ``to_config()``), recognised by :func:`extractor_from_mapping`.
@@ -69,6 +69,9 @@ class ExtractConfig:
     model_rate : float or None
         Rate the segments are decimated to before identification; None: the largest of
         :data:`STANDARD_MODEL_RATES` at or below the recording's rate.
+    detrend : {"linear", "constant", "none"}
+        Remove each segment's least-squares line, its mean, or nothing, before the
+        decimation.
     amplitude : "operating", "paper" or float
         Excitation amplitude of the Volterra convergence check.
     amplitude_fraction : float
@@ -112,6 +115,7 @@ class ExtractConfig:
     band: tuple[float, float] = (167.0, 177.0)
     orders: int = 3
     model_rate: float | None = None
+    detrend: str = "linear"
     amplitude: str | float = "operating"
     amplitude_fraction: float = 1.0
     lags: tuple[int, int] = (4, 4)
@@ -213,11 +217,15 @@ class ExtractConfig:
         return rate
 
     def preprocessor(self, fs: float, *, check_band: bool = True) -> Any:
-        """The pre-processing of segments at ``fs`` Hz: linear detrend, decimation."""
+        """The pre-processing of segments at ``fs`` Hz: detrend, decimation."""
         from toolwatch.preprocess import Preprocessor
 
-        return Preprocessor(detrend="linear",
+        return Preprocessor(detrend=self._detrend,
                             target_fs=self.resolved_model_rate(fs, check_band=check_band))
+
+    @property
+    def _detrend(self) -> Any:
+        return None if self.detrend == "none" else self.detrend
 
     def identify_options(self) -> dict[str, Any]:
         """The :func:`toolwatch.narx.identify` options that differ from its defaults."""
@@ -245,7 +253,7 @@ class ExtractConfig:
 
         rate = self.resolved_model_rate(fs, where=where)
         return NofrfExtractor(
-            preprocess=Preprocessor(detrend="linear", target_fs=rate),
+            preprocess=Preprocessor(detrend=self._detrend, target_fs=rate),
             identify=self.identify_options(), band=self.band, orders=self.orders,
             duration=self.duration, amplitude=self.amplitude, resolution=self.resolution,
             amplitude_fraction=self.amplitude_fraction, structure=self.structure,
@@ -339,6 +347,7 @@ def _check(c: ExtractConfig) -> None:
                             f"{c.amplitude!r}; give a positive number, 'operating' or "
                             "'paper'")
         put("amplitude", float(amplitude))
+    put("detrend", _choice(c.detrend, "detrend", ("linear", "constant", "none")))
     put("amplitude_fraction", _number(c.amplitude_fraction, "amplitude_fraction"))
     put("lags", _pair(c.lags, "lags", "positive integers NY NU", integer=True))
     put("degree", _number(c.degree, "degree", integer=True))
