@@ -1,0 +1,108 @@
+"""The service fuzz test: damaged uploads and settings get a 4xx with one JSON line, never
+a 500, and every acknowledged segment is stored.
+
+The bodies come from :mod:`toolwatch.io._fuzz` (valid files written by NumPy, npTDMS and
+the other formats' own libraries, then bit flips, truncations, splices, inserts, deletes,
+huge declared sizes); the JSON bodies are valid settings and feature posts damaged by the
+same :func:`~toolwatch.io._fuzz.mutate`.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+
+from toolwatch.io._fuzz import FS, corpus, mutate, seeds
+from toolwatch.service import ServiceConfig, Storage, UploadLimits, create_app, issue_token
+from toolwatch.service._storage import segments
+
+SETTINGS = {"extractor": {"kind": "signal_stats", "channel": "output"},
+            "monitor": {"arl": False, "window": 5, "run_length": 3},
+            "teach_in_segments": 100000, "channels": ["spindle", "base"]}
+
+
+@pytest.fixture
+def client(sqlite_url: str):
+    storage = Storage(sqlite_url)
+    token = issue_token(storage, "M1")
+    app = create_app(ServiceConfig(database=sqlite_url,
+                                   limits=UploadLimits(max_bytes=1_000_000,
+                                                       max_samples=100_000)))
+    with TestClient(app, raise_server_exceptions=True) as c:
+        c.headers["Authorization"] = f"Bearer {token}"
+        r = c.put("/api/v1/machines/M1/operations/op", json=SETTINGS)
+        assert r.status_code == 200, r.text
+        c.storage = storage  # type: ignore[attr-defined]
+        yield c
+    storage.dispose()
+
+
+def _check_answer(r, what: str) -> None:
+    assert r.status_code < 500, f"{what}: {r.status_code} {r.text[:300]}"
+    body = r.json()
+    if r.status_code >= 400:
+        detail = body["detail"]
+        assert isinstance(detail, str) and detail and "\n" not in detail, (what, body)
+        assert r.headers.get("connection") == "close", what
+
+
+def _n_stored(storage: Storage) -> int:
+    with storage.read() as conn:
+        return int(conn.execute(select(func.count()).select_from(segments)).scalar_one())
+
+
+def test_fuzzed_uploads_never_get_a_500_and_acknowledged_ones_are_stored(client):
+    bodies = [*corpus("npy", 240, seed=11), *corpus("tdms", 120, seed=12),
+              *[item for kind in ("npz", "wav", "h5", "mat5", "csv")
+                for item in corpus(kind, 12, seed=13)],
+              *seeds("npy"), *seeds("tdms")]
+    acknowledged = set()
+    statuses: dict[int, int] = {}
+    for i, (name, body) in enumerate(bodies):
+        r = client.post("/api/v1/machines/M1/segments", content=body,
+                        params={"tool": "T1", "operation": "op", "segment_id": f"f{i}",
+                                "fs": FS})
+        _check_answer(r, name)
+        statuses[r.status_code] = statuses.get(r.status_code, 0) + 1
+        if r.status_code == 200:
+            assert r.json()["segment_id"] == f"f{i}"
+            acknowledged.add(f"f{i}")
+    # the valid seeds are accepted, most damaged files refused, none lost
+    assert statuses.get(200, 0) >= len(seeds("npy")) - 1 + len(seeds("tdms"))
+    assert sum(n for code, n in statuses.items() if 400 <= code < 500) > len(bodies) // 2
+    assert _n_stored(client.storage) == len(acknowledged)
+    with client.storage.read() as conn:
+        stored = set(conn.execute(select(segments.c.segment_id)).scalars())
+    assert stored == acknowledged
+
+
+def test_fuzzed_settings_and_feature_posts_never_get_a_500(client):
+    rng = np.random.default_rng(21)
+    settings = json.dumps(SETTINGS).encode()
+    features = json.dumps({"tool": "T9", "operation": "op2", "segment_id": "x",
+                           "features": [0.5, 1.5, -2.0, 3.25]}).encode()
+    r = client.put("/api/v1/machines/M1/operations/op2",
+                   json={**SETTINGS, "channels": None, "teach_in_segments": 1000})
+    assert r.status_code == 200, r.text
+    accepted = 0
+    for i in range(150):
+        body = mutate(settings, rng)
+        r = client.put("/api/v1/machines/M1/operations/fz", content=body,
+                       headers={"content-type": "application/json"})
+        _check_answer(r, f"settings {body[:80]!r}")
+        accepted += r.status_code == 200
+    for i in range(100):
+        body = mutate(features, rng).replace(b'"x"', f'"x{i}"'.encode())
+        r = client.post("/api/v1/machines/M1/features", content=body,
+                        headers={"content-type": "application/json"})
+        _check_answer(r, f"features {body[:80]!r}")
+    # the service still works after the fuzzing
+    r = client.post("/api/v1/machines/M1/features",
+                    json={"tool": "T9", "operation": "op2", "segment_id": "after",
+                          "features": [1.0, 2.0, 3.0, 4.0]})
+    assert r.status_code == 200, r.text
+    assert accepted < 150  # the mutations do damage (most settings are refused)
