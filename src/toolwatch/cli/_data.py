@@ -389,13 +389,12 @@ def _check_recording_paths(files: list[Path]) -> None:
 @app.command("nofrf")
 def nofrf_cmd(
     model_file: Path = typer.Argument(..., help="NARX model file (toolwatch.narx/1 JSON)."),
-    band: tuple[float, float] = typer.Option((167.0, 177.0), "--band",
-                                             help="Excitation band F1 F2 in Hz (Eq. 17)."),
-    orders: int = typer.Option(3, "--orders", help="Highest NOFRF order N."),
-    duration: float = typer.Option(2.0, "--duration", help="Excitation span T in s."),
-    amplitude: float = typer.Option(3 / (2 * 3.141592653589793), "--amplitude",
-                                    help="Amplitude factor A of Eq. 17 [default: 3/(2π)]."),
-    resolution: float = typer.Option(0.25, "--resolution", help="Bin spacing in Hz."),
+    config: ConfigOpt = None,
+    band: BandOpt = None,
+    orders: OrdersOpt = None,
+    duration: DurationOpt = None,
+    amplitude: AmplitudeOpt = None,
+    resolution: ResolutionOpt = None,
     full: bool = typer.Option(False, "--full", help="Evaluate on all of Ω_n, not n·[F1, F2]."),
     check_orders: int | None = typer.Option(
         None, "--check-orders", help="Highest order of the convergence check [N + 2]."),
@@ -403,20 +402,29 @@ def nofrf_cmd(
     out: Path | None = typer.Option(None, "-o", "--output", help="Write G_n (.json or .csv)."),
     plot: Path | None = typer.Option(None, "--plot", help="Save |G_n| vs frequency (.png)."),
 ) -> None:
-    """NOFRFs G_1..G_N of a NARX model by the GALEs at the Eq. 17 excitation."""
+    """NOFRFs G_1..G_N of a NARX model by the GALEs at the Eq. 17 excitation.
+
+    Band, orders, duration, amplitude and resolution as --config and the extract flags
+    (the amplitude 'operating' is the paper's 3/(2π) here: a model alone has no level).
+    """
     import warnings
 
+    from toolwatch.extract import config_from_cli
     from toolwatch.narx import NarxModel
-    from toolwatch.nofrf import Excitation, nofrf, plot_nofrf, write_nofrf
+    from toolwatch.nofrf import PAPER_AMPLITUDE, Excitation, nofrf, plot_nofrf, write_nofrf
 
     check_figure_path(plot, "--plot")
+    cfg = config_from_cli(config, band=band, orders=orders, duration=duration,
+                          amplitude=amplitude, resolution=resolution)
+    # a model alone has no operating level: "operating" (the default) is the paper's A
+    amp = PAPER_AMPLITUDE if isinstance(cfg.amplitude, str) else float(cfg.amplitude)
     model = NarxModel.from_json(model_file)
-    excitation = Excitation.sinc(band[0], band[1], model.fs, duration=duration,
-                                 amplitude=amplitude, resolution=resolution)
+    excitation = Excitation.sinc(cfg.band[0], cfg.band[1], model.fs, duration=cfg.duration,
+                                 amplitude=amp, resolution=cfg.resolution)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        result = nofrf(model, excitation, orders, bands="full" if full else "characteristic",
-                       check_orders=check_orders)
+        result = nofrf(model, excitation, cfg.orders,
+                       bands="full" if full else "characteristic", check_orders=check_orders)
     if out is not None:
         write_nofrf(result, out)
     if plot is not None:

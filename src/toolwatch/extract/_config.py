@@ -297,6 +297,8 @@ def _number(value: Any, key: str, *, integer: bool = False, positive: bool = Tru
         raise DataError(f"{key} ({_flag(key)}) must be {kind}, got {value!r}")
     if integer and (not float(value).is_integer()):
         raise DataError(f"{key} ({_flag(key)}) must be {kind}, got {value!r}")
+    if integer and positive and value < 1:
+        raise DataError(f"{key} must be >= 1 ({_flag(key)}), got {value!r}")
     if not math.isfinite(value) or (positive and not value > 0):
         raise DataError(f"{key} ({_flag(key)}) must be a positive number, got {value!r}")
     return int(value) if integer else float(value)
@@ -326,8 +328,8 @@ def _check(c: ExtractConfig) -> None:
     put("features", _choice(c.features, "features", _FEATURES))
     band = _pair(c.band, "band", "numbers F1 F2 in Hz")
     if not band[0] < band[1]:
-        raise DataError(f"band (--band) must be F1 F2 with F1 < F2 Hz, got {band[0]:g} "
-                        f"{band[1]:g}")
+        raise DataError(f"band [{band[0]:g}, {band[1]:g}] Hz is empty: --band F1 F2 needs "
+                        "F1 < F2")
     put("band", band)
     put("orders", _number(c.orders, "orders", integer=True))
     if c.model_rate is not None:
