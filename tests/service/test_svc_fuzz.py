@@ -89,7 +89,7 @@ def test_fuzzed_settings_and_feature_posts_never_get_a_500(client):
                    json={**SETTINGS, "channels": None, "teach_in_segments": 1000})
     assert r.status_code == 200, r.text
     accepted = 0
-    for i in range(150):
+    for _ in range(150):
         body = mutate(settings, rng)
         r = client.put("/api/v1/machines/M1/operations/fz", content=body,
                        headers={"content-type": "application/json"})

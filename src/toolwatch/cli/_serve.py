@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import Any
 
 import typer
 
 from toolwatch._errors import ToolwatchError
-from toolwatch.cli._common import app, emit_json, err_console
+from toolwatch.cli._common import app, emit_json
 from toolwatch.cli._storage import _open_storage
 
 
@@ -64,9 +65,10 @@ def serve(
     config = ServiceConfig(database=url, limits=limits, webhooks=list(webhook), mqtt=mqtt,
                            mqtt_prefix=mqtt_prefix, executor=pool, synchronous=sqlite_sync,
                            read_auth=read_auth, access_log=access_log)
-    err_console.print(f"toolwatch serve: http://{host}:{port}/ (database {url}"
-                      f"{', reads need a token' if read_auth else ''})", highlight=False)
     configure_logging(log_format)
+    logging.getLogger("toolwatch.service").info(
+        "toolwatch serve: http://%s:%d/ (database %s%s)", host, port, url,
+        ", reads need a token" if read_auth else "")
     # keep-alive well above a DAQ's posting period (uvicorn's 5 s default races a machine
     # posting every 5 s: the connection closes just as the next request is sent)
     uvicorn.run(create_app(config), host=host, port=port, log_level="warning",

@@ -89,5 +89,5 @@ def redacted_query(query_string: bytes, limit: int = 300) -> str:
     except ValueError:
         return "<unparsable>"
     shown = [(k, "***" if k.lower() in SECRET_PARAMS else v) for k, v in pairs]
-    text = urlencode(shown)
+    text = urlencode(shown, safe="*")
     return text if len(text) <= limit else text[:limit] + "..."
