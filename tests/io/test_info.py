@@ -31,7 +31,11 @@ def test_statistics_match_numpy(tmp_path, monkeypatch, chunk):
     assert cu.min == finite.min() and cu.max == finite.max()
     assert cu.rms == pytest.approx(np.sqrt(np.mean(finite ** 2)), rel=1e-12)
     assert cu.fs == FS and cu.duration == pytest.approx(N / FS) and cu.unit == "m/s^2"
-    assert cy.clipped_fraction == pytest.approx(clipped_fraction(y), rel=1e-12)
+    # clipped beyond prediction: the samples at each rail less 3 x the one sample at the
+    # nearest level inside (a continuous-valued signal), counted directly
+    excess = (y == y.min()).sum() - 3 + (y == y.max()).sum() - 3
+    assert cy.clipped_fraction == pytest.approx(excess / N, rel=1e-12)
+    assert cy.at_rails == round(clipped_fraction(y) * N)
     assert cy.clipped_fraction > 0.05
     assert cs.clipped_fraction == 1.0 and cs.rms == 0.0
     assert "first at sample 5" in cu.problems[0]

@@ -11,24 +11,28 @@ from typing import Any
 
 import numpy as np
 
-from toolwatch._checks import clipped_problem
 from toolwatch._errors import DataError
+from toolwatch.io._rails import LevelCounter, RailScan, quantised_note, rail_problem
 from toolwatch.io._read import open_source
 from toolwatch.io._recording import ChannelKey, ChannelSource, Recording
+from toolwatch.io._util import strict_json
 
 #: Samples per chunk when scanning a channel (bounded memory on long files).
 CHUNK = 1 << 20
-#: Relative tolerance of "at the rail" (that of :func:`toolwatch._checks.clipped_fraction`).
-RAIL_TOL = 1e-9
 
 
 @dataclass
 class ChannelSummary:
     """Statistics of one channel over the whole file.
 
-    ``min``, ``max`` and ``rms`` are over the finite samples (None when there are none);
-    ``clipped_fraction`` is the fraction of finite samples within ``1e-9 * (max - min)``
-    of ``min`` or ``max``, as :func:`toolwatch._checks.clipped_fraction`.
+    ``min``, ``max`` and ``rms`` are over the finite samples (None when there are none;
+    ``rms`` is accumulated scaled, so a 1e200 spike gives a finite value).
+    ``clipped_fraction`` is the fraction of finite samples sitting at the rails beyond
+    what the channel's distribution predicts (:mod:`toolwatch.io._rails`; 1.0 for a
+    constant channel), ``at_rails`` the raw count of samples within ``1e-9 * (max - min)``
+    of ``min`` or ``max`` and ``levels`` the number of distinct finite values (None when
+    over 128). ``problems`` (NaN/Inf, dead, clipped) fail the input and output channels;
+    ``notes`` (a quantised channel) are reported only.
     """
 
     name: str
@@ -42,8 +46,11 @@ class ChannelSummary:
     nan_count: int
     inf_count: int
     clipped_fraction: float
+    at_rails: int = 0
+    levels: int | None = None
     role: str = ""
     problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -60,8 +67,16 @@ class FileSummary:
     metadata: dict[str, Any]
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable form (what ``toolwatch info --json`` prints)."""
-        return asdict(self)
+        """Strict-JSON form (what ``toolwatch info --json`` prints).
+
+        NaN and infinite numbers (a channel's statistics, a metadata attribute) become
+        None; their paths are then listed under ``"nonfinite_as_null"``.
+        """
+        clean, paths = strict_json(asdict(self))
+        if paths:
+            clean["nonfinite_as_null"] = paths
+        out: dict[str, Any] = clean
+        return out
 
     @property
     def problems(self) -> list[str]:
@@ -83,10 +98,34 @@ class FileSummary:
             raise DataError(problems[0] + more)
 
 
+class _Rms:
+    """Root mean square by scaled accumulation (as LAPACK's dnrm2): no overflow at 1e200."""
+
+    def __init__(self) -> None:
+        self.scale, self.ssq, self.n = 0.0, 0.0, 0
+
+    def update(self, x: np.ndarray) -> None:
+        if not x.size:
+            return
+        peak = float(np.max(np.abs(x)))
+        if peak > self.scale:
+            self.ssq *= (self.scale / peak) ** 2
+            self.scale = peak
+        if self.scale > 0:
+            z = x / self.scale
+            self.ssq += float(np.dot(z, z))
+        self.n += x.size
+
+    @property
+    def value(self) -> float | None:
+        return self.scale * math.sqrt(self.ssq / self.n) if self.n else None
+
+
 def _scan(ch: ChannelSource, fs: float | None, role: str) -> ChannelSummary:
     n = ch.n_samples
-    lo, hi, sumsq, n_finite, n_nan, n_inf = math.inf, -math.inf, 0.0, 0, 0, 0
+    lo, hi, n_finite, n_nan, n_inf = math.inf, -math.inf, 0, 0, 0
     first_bad: int | None = None
+    rms, levels = _Rms(), LevelCounter()
     for a in range(0, n, CHUNK):
         x = ch.read(a, min(n, a + CHUNK))
         finite = np.isfinite(x)
@@ -98,18 +137,20 @@ def _scan(ch: ChannelSource, fs: float | None, role: str) -> ChannelSummary:
         xf = x[finite]
         if xf.size:
             lo, hi = min(lo, float(xf.min())), max(hi, float(xf.max()))
-            sumsq += float(np.dot(xf, xf))
+            rms.update(xf)
+            levels.update(xf)
             n_finite += xf.size
-    at_rail = 0
     span = hi - lo
-    if n_finite and span > 0:
-        tol = RAIL_TOL * span
+    scan = RailScan(lo, hi) if n_finite and span > 0 else None
+    if scan is not None:
         for a in range(0, n, CHUNK):
-            x = ch.read(a, min(n, a + CHUNK))
-            at_rail += int(((x <= lo + tol) | (x >= hi - tol)).sum())
-    clipped = (at_rail / n_finite) if n_finite and span > 0 else (1.0 if n_finite else 0.0)
+            scan.update(ch.read(a, min(n, a + CHUNK)))
+    if scan is None:
+        clipped, at_rails = (1.0, n_finite) if n_finite else (0.0, 0)
+    else:
+        clipped, at_rails = scan.excess / n_finite, sum(scan.at_rail)
     label = f"{role} '{ch.name}'" if role else f"channel '{ch.name}'"
-    problems = []
+    problems, notes = [], []
     if n_nan or n_inf:
         kinds = "/".join(k for k, c in (("NaN", n_nan), ("Inf", n_inf)) if c)
         problems.append(
@@ -119,15 +160,19 @@ def _scan(ch: ChannelSource, fs: float | None, role: str) -> ChannelSummary:
         problems.append(
             f"{label} is constant ({lo:g} over {n_finite} samples): a dead channel or an "
             "unplugged sensor; check the wiring or choose another channel")
-    elif n_finite:
-        clip = clipped_problem(label, at_rail, n_finite, lo, hi)
+    elif scan is not None:
+        clip = rail_problem(label, scan.excess, n_finite, lo, hi)
         if clip is not None:
             problems.append(clip)
+        note = quantised_note(label, levels.levels, levels.step, n_finite)
+        if note is not None:
+            notes.append(note)
     return ChannelSummary(
         name=ch.name, n_samples=n, fs=fs, duration=None if fs is None else n / fs,
         unit=ch.unit, min=lo if n_finite else None, max=hi if n_finite else None,
-        rms=math.sqrt(sumsq / n_finite) if n_finite else None, nan_count=n_nan,
-        inf_count=n_inf, clipped_fraction=clipped, role=role, problems=problems,
+        rms=rms.value, nan_count=n_nan, inf_count=n_inf, clipped_fraction=clipped,
+        at_rails=at_rails, levels=levels.levels if n_finite else 0, role=role,
+        problems=problems, notes=notes,
     )
 
 

@@ -18,13 +18,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from toolwatch._checks import (
-    check_finite,
-    check_not_constant,
-    clipped_fraction,
-    clipped_problem,
-)
+from toolwatch._checks import check_finite, check_not_constant
 from toolwatch._errors import DataError, FileFormatError, ToolwatchError
+from toolwatch.io._rails import rail_check
 
 logger = logging.getLogger(__name__)
 
@@ -189,9 +185,8 @@ def _segment_problems(x: np.ndarray, label: str) -> list[str]:
             check(x, label)
         except DataError as exc:
             return [str(exc)]
-    clipped = clipped_problem(label, int(round(clipped_fraction(x) * x.size)), x.size,
-                              float(x.min()), float(x.max()))
-    return [] if clipped is None else [clipped]
+    problems, _ = rail_check(x, label, levels=False)  # clipped beyond prediction
+    return problems
 
 
 @dataclass(frozen=True)
@@ -389,7 +384,8 @@ class Recording:
             Time between snapshot starts in seconds.
         on_invalid : {"raise", "skip", "keep"}
             What to do with a snapshot holding NaN/Inf, a constant (dead) channel or a
-            clipped channel: raise :class:`~toolwatch.DataError` when it is reached,
+            clipped channel (samples at the rails beyond what its distribution predicts,
+            :mod:`toolwatch.io._rails`): raise :class:`~toolwatch.DataError` when it is reached,
             skip it with a logged warning, or yield it with its ``problems`` filled in.
             Each snapshot is checked on its own, so one bad snapshot does not hide the
             others.

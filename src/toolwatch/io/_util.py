@@ -102,3 +102,30 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, str | int | float | bool) or value is None:
         return value
     return str(value)
+
+
+def strict_json(value: Any, path: str = "") -> tuple[Any, list[str]]:
+    """A copy of ``value`` with NaN and infinite floats as None, and their paths.
+
+    Paths read like ``"channels[0].rms"``. Dicts, lists and tuples are walked; other
+    values are returned as :func:`jsonable` makes them.
+    """
+    if isinstance(value, Mapping):
+        out, paths = {}, []
+        for k, v in value.items():
+            out[str(k)], sub = strict_json(v, f"{path}.{k}" if path else str(k))
+            paths += sub
+        return out, paths
+    if isinstance(value, list | tuple):
+        items, paths = [], []
+        for j, v in enumerate(value):
+            item, sub = strict_json(v, f"{path}[{j}]")
+            items.append(item)
+            paths += sub
+        return items, paths
+    value = jsonable(value)
+    if isinstance(value, list | dict):
+        return strict_json(value, path)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None, [path]
+    return value, []
