@@ -10,10 +10,16 @@ The live stream (Server-Sent Events) is fed from the database instead
 onsets, life changes and wear entries, so a viewer connected to any replica sees the
 events of all of them.
 
-MQTT topics (``prefix`` default ``toolwatch``)::
+MQTT topics (``prefix`` default ``toolwatch``), payloads UTF-8 JSON::
 
-    {prefix}/{machine}/{tool}/{operation}/state   retained: the latest result of the tool
-    {prefix}/{machine}/{tool}/{operation}/alarm   an alarm onset (QoS 1, not retained)
+    {prefix}/{machine}/{tool}/{operation}/state       retained, QoS 1: the latest result
+    {prefix}/{machine}/{tool}/{operation}/alarm       QoS 1: an onset of the chart's alarm
+    {prefix}/{machine}/{tool}/{operation}/wear_alarm  QoS 1: an onset of the wear alarm
+
+The payloads are described by JSON Schema files shipped with the package
+(``toolwatch/service/schemas/mqtt-state.schema.json`` for ``state``,
+``mqtt-alarm.schema.json`` for ``alarm`` and ``wear_alarm``; :func:`mqtt_schema` loads
+them), documented in docs/protocols.md.
 """
 
 from __future__ import annotations
@@ -23,10 +29,12 @@ import json
 import logging
 import queue
 import threading
+from importlib import resources
 from typing import Any
 
 from sqlalchemy import Select, func, or_, select
 
+from toolwatch._errors import ToolwatchError
 from toolwatch.service._storage import (
     Storage,
     alarms,
@@ -42,6 +50,32 @@ from toolwatch.service._wear import stored_wear, wear_columns
 logger = logging.getLogger(__name__)
 
 _STOP = object()
+
+#: The JSON Schema file of each MQTT topic kind (the last level of the topic).
+MQTT_SCHEMAS = {"state": "mqtt-state.schema.json", "alarm": "mqtt-alarm.schema.json",
+                "wear_alarm": "mqtt-alarm.schema.json"}
+
+
+def mqtt_schema(topic: str) -> dict[str, Any]:
+    """The JSON Schema of the payloads published on an MQTT topic.
+
+    Parameters
+    ----------
+    topic : str
+        A full topic (``toolwatch/M1/T1/op/alarm``) or its last level (``"state"``,
+        ``"alarm"``, ``"wear_alarm"``).
+
+    Returns
+    -------
+    dict
+        The schema (JSON Schema draft 2020-12).
+    """
+    kind = topic.rstrip("/").rsplit("/", 1)[-1]
+    if kind not in MQTT_SCHEMAS:
+        raise ToolwatchError(f"toolwatch publishes no MQTT topic ending in {kind!r}; the "
+                             f"topics end in {', '.join(MQTT_SCHEMAS)}")
+    text = resources.files("toolwatch.service").joinpath("schemas", MQTT_SCHEMAS[kind])
+    return dict(json.loads(text.read_text(encoding="utf-8")))
 
 
 class _Worker:
@@ -135,7 +169,8 @@ class WebhookNotifier(_Worker):
 
 class MqttNotifier(_Worker):
     """Publish every result as the tool's retained state, and alarm onsets as events
-    (``.../alarm`` for the chart's, ``.../wear_alarm`` for the wear estimate's).
+    (``.../alarm`` for the chart's, ``.../wear_alarm`` for the wear estimate's); the
+    payloads follow the schemas of :func:`mqtt_schema`.
 
     Parameters
     ----------
