@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import re
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from toolwatch._errors import DataError
 from toolwatch.monitor._engines import SpeEngine
 from toolwatch.monitor._results import Contributions
 
@@ -63,3 +68,69 @@ def contributions(mon: Monitor, X: object, index: int | None = None) -> Contribu
     if index is None:
         index = res.alarm_index
     return Contributions(values, list(mon.feature_names_in_), stat, index, mon.chart)
+
+
+#: A NOFRF feature name, ``"G2@340.25Hz"`` or ``"log10G2@340.25Hz"``: order and frequency.
+_NOFRF_NAME = re.compile(r"^(?:log10)?G(?P<order>\d+)@(?P<freq>[0-9.eE+-]+)Hz$")
+
+
+def is_nofrf_name(name: object) -> bool:
+    """Whether a feature name is a NOFRF bin, ``"G<n>@<f>Hz"`` (or ``"log10G<n>@<f>Hz"``)."""
+    return _NOFRF_NAME.match(str(name)) is not None
+
+
+def feature_groups(names: Sequence[str], bands_per_order: int = 4) -> dict[str, list[int]]:
+    """Group feature columns by NOFRF order and frequency band; other features alone.
+
+    Each order's bins (``"G<n>@<f>Hz"``) are split into ``bands_per_order`` sub-bands of
+    equal width over that order's frequency range, labelled ``"G2 334-339 Hz"``; a
+    feature whose name is not a NOFRF bin (e.g. the signal statistics) is its own group.
+
+    Returns
+    -------
+    dict of str to list of int
+        Group label -> column positions, in the order the groups first appear.
+    """
+    if isinstance(bands_per_order, bool) or not isinstance(bands_per_order, int) \
+            or bands_per_order < 1:
+        raise DataError(f"bands_per_order must be a positive integer, got {bands_per_order!r}")
+    parsed = [_NOFRF_NAME.match(str(n)) for n in names]
+    span: dict[int, tuple[float, float]] = {}
+    for m in parsed:
+        if m is not None:
+            order, f = int(m["order"]), float(m["freq"])
+            lo, hi = span.get(order, (f, f))
+            span[order] = (min(lo, f), max(hi, f))
+    groups: dict[str, list[int]] = {}
+    for j, (name, m) in enumerate(zip(names, parsed, strict=True)):
+        if m is None:
+            groups.setdefault(str(name), []).append(j)
+            continue
+        order, f = int(m["order"]), float(m["freq"])
+        lo, hi = span[order]
+        width = (hi - lo) / bands_per_order
+        k = min(int((f - lo) / width), bands_per_order - 1) if width > 0 else 0
+        a, b = lo + k * width, lo + (k + 1) * width if width > 0 else hi
+        groups.setdefault(f"G{order} {a:.4g}-{b:.4g} Hz", []).append(j)
+    return groups
+
+
+def group_contributions(contrib: Contributions, bands_per_order: int = 4) -> Contributions:
+    """Contributions summed over groups of features (:func:`feature_groups`).
+
+    Neighbouring NOFRF bins are strongly correlated, so the per-feature contributions
+    of one band are nearly equal and a top-20 bar chart shows 20 identical bars; summed
+    by order and band they say which order and which part of its band drive the
+    statistic. Each row still sums to the statistic.
+
+    Returns
+    -------
+    Contributions
+        ``values`` of shape (n, groups), ``names`` the group labels, ``extra["groups"]``
+        the member feature names of each group.
+    """
+    groups = feature_groups(contrib.names, bands_per_order)
+    values = np.column_stack([contrib.values[:, idx].sum(axis=1) for idx in groups.values()])
+    members = {label: [contrib.names[j] for j in idx] for label, idx in groups.items()}
+    return Contributions(values, list(groups), contrib.statistic, contrib.index, contrib.chart,
+                         {**contrib.extra, "groups": members})
