@@ -20,7 +20,7 @@ from toolwatch.service._storage import segments
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")  # short teach-ins
 
-N_TRAIN = 60
+N_TRAIN = 30  # the chart needs components + window = 8 + 20
 NAMES = list(from_config(STATS).names)
 
 
@@ -82,7 +82,7 @@ def expected_state(answers: list[dict], acked: set[int], teach_in: int = N_TRAIN
 
 def test_states_follow_the_chart_and_the_acknowledgements(api):
     assert configure(api).status_code == 200
-    X = feature_stream(7, N_TRAIN, 90, shift_at=30, dim=len(NAMES), drift=0.15)
+    X = feature_stream(7, N_TRAIN, 70, shift_at=15, dim=len(NAMES), drift=0.2)
     answers = []
     seen = set()
     for i, x in enumerate(X):
@@ -124,7 +124,7 @@ def test_states_follow_the_chart_and_the_acknowledgements(api):
 
 def test_acknowledging_bad_input_is_a_4xx(api):
     assert configure(api).status_code == 200
-    X = feature_stream(8, N_TRAIN, 60, shift_at=5, dim=len(NAMES), drift=0.5)
+    X = feature_stream(8, N_TRAIN, 25, shift_at=2, dim=len(NAMES), drift=0.8)
     stream(api, X)
     alarm = api.get("/api/v1/alarms").json()[0]
     url = f"/api/v1/machines/M1/alarms/{alarm['id']}/ack"
@@ -170,10 +170,10 @@ def test_false_alarms_count_in_the_alarm_record(api):
     assert configure(api).status_code == 200
     rng = np.random.default_rng(9)
     base = feature_stream(9, N_TRAIN, 0, shift_at=0, dim=len(NAMES))
-    mon = rng.standard_normal((150, len(NAMES))) @ np.diag(base.std(0)) + base.mean(0)
-    for start in (20, 70):  # two short excursions: 12 points far off, then back
+    mon = rng.standard_normal((125, len(NAMES))) @ np.diag(base.std(0)) + base.mean(0)
+    for start in (10, 50):  # two short excursions: 12 points far off, then back
         mon[start:start + 12] += 8 * base.std(0)
-    mon[120:] += 8 * base.std(0)
+    mon[95:] += 8 * base.std(0)
     answers = stream(api, np.vstack([base, mon]))
     onsets = [a for i, a in enumerate(answers) if a["alarm"] and not answers[i - 1]["alarm"]]
     assert len(onsets) == 3, [a["seq"] for a in onsets]
@@ -204,7 +204,7 @@ def test_exports_of_the_history_and_the_alarm_log(api):
     import pyarrow.parquet as pq
 
     assert configure(api).status_code == 200
-    X = feature_stream(10, N_TRAIN, 40, shift_at=5, dim=len(NAMES), drift=0.5)
+    X = feature_stream(10, N_TRAIN, 20, shift_at=2, dim=len(NAMES), drift=0.8)
     answers = stream(api, X)
     alarm = api.get("/api/v1/alarms").json()[0]
     api.post(f"/api/v1/machines/M1/alarms/{alarm['id']}/ack",

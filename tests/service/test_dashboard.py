@@ -19,6 +19,11 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
                  "--disable-component-update", "--disable-sync"]
 
 
+def wait(page, selector: str) -> None:
+    """Wait until ``selector`` matches (Playwright's selector engine, no page eval)."""
+    page.wait_for_selector(selector, state="attached", timeout=WAIT_MS)
+
+
 def test_chart_updates_live_after_a_post(tmp_path, servers, request):
     from playwright.sync_api import sync_playwright
 
@@ -54,24 +59,22 @@ def test_chart_updates_live_after_a_post(tmp_path, servers, request):
             page = browser.new_page()
             page.goto(f"{server.url}/", timeout=WAIT_MS)
             page.click("#tool-M1-T1", timeout=WAIT_MS)
-            page.wait_for_function(
-                "document.getElementById('chart').dataset.points === '5'", timeout=WAIT_MS)
-            assert page.locator("#chart polyline.t2").count() == 1
-            assert page.locator("#chart polyline.ucl").count() == 1
-            assert page.locator("#chart polyline.vb").count() == 1
+            # waits by selector: the page's CSP forbids the eval of wait_for_function
+            wait(page, '#chart[data-points="5"]')
+            chart = page.locator("#chart")
+            assert chart.locator("canvas").count() == 1  # drawn by uPlot
+            assert float(chart.get_attribute("data-limit")) > 0
+            assert chart.get_attribute("data-vb") == "1"
             assert page.locator("#features").get_attribute("data-lines") == "5"
-            page.wait_for_function(
-                "document.getElementById('live').textContent === 'live'", timeout=WAIT_MS)
+            wait(page, "#live.on")
             # new segments arrive over the event stream: the chart follows without a reload
             results = [post(i) for i in range(n_train + 5, len(X))]
-            page.wait_for_function(
-                f"document.getElementById('chart').dataset.points === '{len(X) - n_train}'",
-                timeout=WAIT_MS)
+            wait(page, f'#chart[data-points="{len(X) - n_train}"]')
             n_alarm = sum(r["alarm"] for r in results)
             assert n_alarm > 0
             assert int(page.locator("#chart").get_attribute("data-alarms")) == n_alarm
-            page.wait_for_function(
-                "document.querySelectorAll('#alarms tbody tr').length === 1", timeout=WAIT_MS)
+            wait(page, "#alarms tbody tr")
+            assert page.locator("#alarms tbody tr").count() == 1
             assert "ALARM" in page.locator("#status").text_content()
         finally:
             browser.close()

@@ -145,7 +145,7 @@ def test_dashboard_draws_the_estimate_beside_the_chart(tmp_path, servers, reques
     import httpx
     from playwright.sync_api import sync_playwright
     from svc_helpers import Server, admin_token, service_env
-    from test_dashboard import CHROMIUM_ARGS, WAIT_MS
+    from test_dashboard import CHROMIUM_ARGS, WAIT_MS, wait
 
     chromium = service_env("TOOLWATCH_TEST_CHROMIUM")
     mon, est, X, _ = trained
@@ -172,16 +172,16 @@ def test_dashboard_draws_the_estimate_beside_the_chart(tmp_path, servers, reques
             page = browser.new_page()
             page.goto(f"{server.url}/", timeout=WAIT_MS)
             page.click("#tool-M1-T1", timeout=WAIT_MS)
-            page.wait_for_function(
-                f"document.getElementById('wear').dataset.points === '{len(X)}'",
-                timeout=WAIT_MS)
-            assert page.locator("#wear polyline.wear-est").count() == 1
-            assert page.locator("#wear polygon.wear-band").count() == 1
-            assert page.locator("#wear line.wear-limit").count() == 1
-            assert int(page.locator("#wear").get_attribute("data-alarms")) == n_alarm > 0
+            wait(page, f'#wear[data-points="{len(X)}"]')
+            panel = page.locator("#wear")
+            assert panel.locator("canvas").count() == 1  # drawn by uPlot
+            offline = est.score(X)
+            banded = int((np.isfinite(offline.lower) & np.isfinite(offline.upper)).sum())
+            assert int(panel.get_attribute("data-band")) == banded > 0
+            assert float(panel.get_attribute("data-limit")) == est.limit
+            assert int(panel.get_attribute("data-alarms")) == n_alarm > 0
             assert "WEAR ALARM" in page.locator("#status").text_content()
-            page.wait_for_function(
-                "document.querySelectorAll('#alarms tbody tr').length >= 1", timeout=WAIT_MS)
+            wait(page, "#alarms tbody tr")
         finally:
             browser.close()
 

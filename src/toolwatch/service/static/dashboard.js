@@ -1,55 +1,118 @@
 "use strict";
-// toolwatch dashboard: read-only views of the service's JSON API, updated live from
-// the Server-Sent Events stream (/api/v1/events).
+// toolwatch dashboard: a tile per machine and tool with its state, the selected tool's
+// charts, the alarm list with acknowledgements, tool change and exports. Reads the
+// service's JSON API and follows the Server-Sent Events stream (/api/v1/events); writes
+// (acknowledge, tool change) send the operator token entered in the header.
 const API = "/api/v1";
-const SVG = "http://www.w3.org/2000/svg";
-const state = { machine: null, tool: null, history: null };
+const TOKEN_KEY = "toolwatch-token";
+const WORDS = { learning: "learning", ok: "OK", warning: "warning", alarm: "ALARM",
+  acknowledged: "acknowledged", failed: "failed", retired: "retired" };
+const REASONS = { worn: "worn", broken: "broken", false_alarm: "false alarm", other: "other" };
+const state = { machine: null, tool: null, history: null, tiles: [], ack: null };
 
-async function getJSON(url) {
-  const r = await fetch(url);
-  if (!r.ok) throw new Error(url + ": HTTP " + r.status);
-  return r.json();
+function token() {
+  return sessionStorage.getItem(TOKEN_KEY) || "";
 }
 
-function el(tag, attrs, parent) {
-  const e = document.createElementNS(SVG, tag);
-  for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
-  if (parent) parent.appendChild(e);
+function headers(extra) {
+  const h = Object.assign({}, extra || {});
+  if (token()) h.Authorization = "Bearer " + token();
+  return h;
+}
+
+async function request(url, options) {
+  const r = await fetch(url, Object.assign({}, options, { headers: headers((options || {}).headers) }));
+  if (!r.ok) {
+    let detail = "HTTP " + r.status;
+    try { detail = (await r.json()).detail || detail; } catch (e) { /* not JSON */ }
+    const err = new Error(detail);
+    err.status = r.status;
+    throw err;
+  }
+  return r;
+}
+
+async function getJSON(url) {
+  return (await request(url)).json();
+}
+
+function text(tag, value, cls) {
+  const e = document.createElement(tag);
+  e.textContent = value;
+  if (cls) e.className = cls;
   return e;
 }
 
-async function loadTools() {
-  const machines = await getJSON(API + "/machines");
-  const list = document.getElementById("tools");
-  list.textContent = "";
-  for (const m of machines) {
-    const seen = new Set();
-    for (const life of m.lives) {
-      if (seen.has(life.tool)) continue;
-      seen.add(life.tool);
-      const li = document.createElement("li");
-      const b = document.createElement("button");
-      b.textContent = m.machine + " / " + life.tool + " (" + life.phase + ")";
-      b.dataset.machine = m.machine;
-      b.dataset.tool = life.tool;
-      b.id = "tool-" + m.machine + "-" + life.tool;
-      if (m.machine === state.machine && life.tool === state.tool) b.classList.add("selected");
-      b.onclick = () => select(m.machine, life.tool);
-      li.appendChild(b);
-      list.appendChild(li);
-    }
+function toolBase(machine, tool) {
+  return API + "/machines/" + encodeURIComponent(machine) + "/tools/" + encodeURIComponent(tool);
+}
+
+// ------------------------------------------------------------------ tiles
+function tileInfo(t) {
+  if (t.state === "failed") return t.error || "teach-in failed";
+  const last = t.last;
+  if (t.state === "learning") return "teach-in, " + t.n_segments + " segments";
+  if (!last || last.statistic === null) return t.operation + ", " + t.n_segments + " segments";
+  let s = "T\u00b2 " + Charts.fmt(last.statistic) + " / limit " + Charts.fmt(last.limit);
+  if (last.run) s += ", run " + last.run + (t.run_length ? " of " + t.run_length : "");
+  return s;
+}
+
+async function loadTiles() {
+  const tiles = await getJSON(API + "/tools");
+  state.tiles = tiles;
+  const box = document.getElementById("tiles");
+  box.textContent = "";
+  box.dataset.count = String(tiles.length);
+  document.getElementById("tiles-empty").hidden = tiles.length > 0;
+  for (const t of tiles) {
+    const b = document.createElement("button");
+    b.type = "button";
+    b.className = "tile";
+    b.id = "tool-" + t.machine + "-" + t.tool;
+    b.dataset.machine = t.machine;
+    b.dataset.tool = t.tool;
+    b.dataset.state = t.state;
+    b.title = t.machine + " / " + t.tool + " (" + t.operation + "): " + (WORDS[t.state] || t.state);
+    b.appendChild(text("span", t.machine + " / " + t.tool, "name"));
+    b.appendChild(text("span", WORDS[t.state] || t.state, "word"));
+    b.appendChild(text("span", tileInfo(t), "info"));
+    if (t.machine === state.machine && t.tool === state.tool) b.classList.add("selected");
+    b.onclick = () => select(t.machine, t.tool);
+    box.appendChild(b);
   }
+  if (!state.machine && tiles.length) await select(tiles[0].machine, tiles[0].tool);
+  else updateHead();
+}
+
+function currentTile() {
+  return state.tiles.find((t) => t.machine === state.machine && t.tool === state.tool);
+}
+
+function updateHead() {
+  const t = currentTile();
+  const el = document.getElementById("state");
+  el.dataset.state = t ? t.state : "none";
+  el.textContent = t ? (WORDS[t.state] || t.state) : "";
+  const err = document.getElementById("error");
+  err.hidden = !(t && t.error);
+  err.textContent = t && t.error ? "Teach-in failed: " + t.error : "";
 }
 
 async function select(machine, tool) {
   state.machine = machine;
   state.tool = tool;
-  for (const b of document.querySelectorAll("#tools button")) {
+  for (const b of document.querySelectorAll("#tiles .tile")) {
     b.classList.toggle("selected", b.dataset.machine === machine && b.dataset.tool === tool);
   }
+  for (const id of ["change-tool", "export-csv", "export-parquet", "export-alarms"]) {
+    document.getElementById(id).disabled = false;
+  }
+  updateHead();
   await refresh();
 }
 
+// ------------------------------------------------------------------ detail
 // Events come in bursts; refreshes run one at a time and a refresh asked for while one
 // is under way runs once more after it, so the chart never ends on an older answer.
 let refreshing = null;
@@ -63,144 +126,73 @@ function refresh() {
   refreshing = (async () => {
     do {
       refreshAgain = false;
-      await refreshOnce();
+      try {
+        await refreshOnce();
+      } catch (e) {
+        document.getElementById("status").textContent = "could not load: " + e.message;
+      }
     } while (refreshAgain);
   })().finally(() => { refreshing = null; });
   return refreshing;
 }
 
-async function refreshOnce() {
-  if (!state.machine) return;
-  const base = API + "/machines/" + encodeURIComponent(state.machine) + "/tools/" +
-    encodeURIComponent(state.tool);
-  const [history, features] = await Promise.all([
-    getJSON(base + "/history"), getJSON(base + "/features?last=5")]);
-  state.history = history;
-  document.getElementById("title").textContent =
-    state.machine + " / " + state.tool + " / " + history.operation + " (life " + history.life + ")";
-  const segs = history.segments;
-  const last = segs.length ? segs[segs.length - 1] : null;
-  let status = history.phase + ", " + history.n_segments + " segments";
-  if (last && last.statistic !== null) {
-    status += "; last T\u00b2 " + last.statistic.toPrecision(4) + ", limit " +
-      last.limit.toPrecision(4) + ", run " + last.run + (last.alarm ? ", ALARM" : "");
+function recordText(rec) {
+  if (!rec) return "";
+  let s = "Alarm record: " + rec.alarms + " alarm(s), " + rec.acknowledged + " acknowledged, " +
+    rec.false_alarms + " false in " + rec.in_control_segments + " in-control segments";
+  if (rec.observed_arl0 !== null) s += " (observed ARL0 " + Charts.fmt(rec.observed_arl0) + ")";
+  else if (rec.observed_arl0_lower !== null) s += " (so far ARL0 \u2265 " + Charts.fmt(rec.observed_arl0_lower) + " at 95 %)";
+  if (rec.reported_arl0 && rec.reported_arl0.plugin !== null) {
+    s += "; reported ARL0 " + Charts.fmt(rec.reported_arl0.plugin);
   }
-  if (last && last.wear_um !== null && last.wear_um !== undefined) {
-    status += "; VB estimate " + last.wear_um.toFixed(0) + " \u00b5m [" + bound(last.wear_lower_um) +
-      ", " + bound(last.wear_upper_um) + "]" + (last.wear_alarm ? ", WEAR ALARM" : "");
-  }
-  document.getElementById("status").textContent = status;
-  drawChart(history);
-  drawWear(history);
-  drawFeatures(features);
-}
-
-function scale(lo, hi, a, b) {
-  const span = hi - lo || 1;
-  return (v) => a + (v - lo) / span * (b - a);
-}
-
-function drawChart(h) {
-  const svg = document.getElementById("chart");
-  svg.textContent = "";
-  const segs = h.segments;
-  svg.dataset.points = String(segs.filter((s) => s.statistic !== null).length);
-  svg.dataset.segments = String(segs.length);
-  svg.dataset.alarms = String(segs.filter((s) => s.alarm).length);
-  if (!segs.length) return;
-  const W = 800, H = 300, L = 50, R = 50, T = 10, B = 25;
-  const x = scale(segs[0].seq, segs[segs.length - 1].seq, L, W - R);
-  const vals = segs.filter((s) => s.statistic !== null).flatMap((s) => [s.statistic, s.limit]);
-  const y = scale(0, vals.length ? Math.max(...vals) * 1.05 : 1, H - B, T);
-  const learning = segs.filter((s) => s.phase === "learning");
-  if (learning.length) {
-    el("rect", { class: "learning", x: L, y: T, height: H - B - T,
-      width: Math.max(1, x(learning[learning.length - 1].seq) - L) }, svg);
-  }
-  el("line", { class: "axis", x1: L, y1: H - B, x2: W - R, y2: H - B }, svg);
-  el("line", { class: "axis", x1: L, y1: T, x2: L, y2: H - B }, svg);
-  const t = el("text", { class: "label", x: 2, y: T + 10 }, svg);
-  t.textContent = "T\u00b2";
-  const scored = segs.filter((s) => s.statistic !== null);
-  if (scored.length) {
-    el("polyline", { class: "t2", points: scored.map((s) => x(s.seq) + "," + y(s.statistic)).join(" ") }, svg);
-    el("polyline", { class: "ucl", fill: "none", points: scored.map((s) => x(s.seq) + "," + y(s.limit)).join(" ") }, svg);
-    for (const s of scored.filter((s) => s.alarm)) {
-      el("circle", { class: "alarm-pt", cx: x(s.seq), cy: y(s.statistic), r: 3 }, svg);
-    }
-  }
-  if (h.wear.length) {
-    const t0 = segs[0].time, t1 = segs[segs.length - 1].time;
-    const xt = scale(t0, t1, L, W - R);
-    const yv = scale(0, Math.max(...h.wear.map((w) => w.vb_um)) * 1.05, H - B, T);
-    el("polyline", { class: "vb", points: h.wear.map((w) => xt(w.time) + "," + yv(w.vb_um)).join(" ") }, svg);
-    const lv = el("text", { class: "label", x: W - R + 4, y: T + 10 }, svg);
-    lv.textContent = "VB \u00b5m";
-  }
+  return s;
 }
 
 function bound(v) {
   return v === null || v === undefined ? "unbounded" : v.toFixed(0);
 }
 
-// The wear estimate of each scored segment (a line), its prediction interval (a band,
-// where both bounds are finite), the wear limit (dashed) and the measured VB (dots).
-function drawWear(h) {
-  const svg = document.getElementById("wear");
-  svg.textContent = "";
-  const segs = h.segments.filter((s) => s.wear_um !== null && s.wear_um !== undefined);
-  svg.dataset.points = String(segs.length);
-  svg.dataset.alarms = String(segs.filter((s) => s.wear_alarm).length);
-  if (!segs.length || !h.wear_estimate) return;
-  const W = 800, H = 200, L = 50, R = 50, T = 10, B = 20;
-  const all = h.segments;
-  const x = scale(all[0].seq, all[all.length - 1].seq, L, W - R);
-  const limit = h.wear_estimate.limit_um;
-  const vals = segs.flatMap((s) => [s.wear_um, s.wear_lower_um, s.wear_upper_um])
-    .filter((v) => v !== null).concat([limit], h.wear.map((w) => w.vb_um));
-  const y = scale(Math.min(0, ...vals), Math.max(...vals) * 1.05, H - B, T);
-  el("line", { class: "axis", x1: L, y1: H - B, x2: W - R, y2: H - B }, svg);
-  el("line", { class: "axis", x1: L, y1: T, x2: L, y2: H - B }, svg);
-  const t = el("text", { class: "label", x: 2, y: T + 10 }, svg);
-  t.textContent = "VB \u00b5m";
-  const banded = segs.filter((s) => s.wear_lower_um !== null && s.wear_upper_um !== null);
-  if (banded.length) {
-    const upper = banded.map((s) => x(s.seq) + "," + y(s.wear_upper_um));
-    const lower = banded.map((s) => x(s.seq) + "," + y(s.wear_lower_um)).reverse();
-    el("polygon", { class: "wear-band", points: upper.concat(lower).join(" ") }, svg);
+async function refreshOnce() {
+  if (!state.machine) return;
+  const base = toolBase(state.machine, state.tool);
+  const [history, features] = await Promise.all([
+    getJSON(base + "/history"), getJSON(base + "/features?last=5")]);
+  state.history = history;
+  document.getElementById("title").textContent = state.machine + " / " + state.tool + " / " +
+    history.operation + " (life " + history.life + ")";
+  const segs = history.segments;
+  const last = segs.length ? segs[segs.length - 1] : null;
+  let status = history.phase + ", " + history.n_segments + " segments";
+  if (last && last.statistic !== null) {
+    status += "; last T\u00b2 " + last.statistic.toPrecision(4) + ", limit " +
+      last.limit.toPrecision(4) + ", run " + last.run +
+      (history.run_length ? " of " + history.run_length : "") + (last.alarm ? ", ALARM" : "");
   }
-  el("polyline", { class: "wear-est", points: segs.map((s) => x(s.seq) + "," + y(s.wear_um)).join(" ") }, svg);
-  el("line", { class: "wear-limit", x1: L, y1: y(limit), x2: W - R, y2: y(limit) }, svg);
-  for (const s of segs.filter((s) => s.wear_alarm)) {
-    el("circle", { class: "alarm-pt", cx: x(s.seq), cy: y(s.wear_um), r: 3 }, svg);
+  if (last && last.wear_um !== null && last.wear_um !== undefined) {
+    status += "; VB estimate " + last.wear_um.toFixed(0) + " \u00b5m [" + bound(last.wear_lower_um) +
+      ", " + bound(last.wear_upper_um) + "]" + (last.wear_alarm ? ", WEAR ALARM" : "");
   }
-  const t0 = all[0].time, t1 = all[all.length - 1].time;
-  const xt = scale(t0, t1, L, W - R);
-  for (const w of h.wear.filter((w) => w.time >= t0 && w.time <= t1)) {
-    el("circle", { class: "vb-pt", cx: xt(w.time), cy: y(w.vb_um), r: 3 }, svg);
+  document.getElementById("status").textContent = status;
+  document.getElementById("record").textContent = recordText(history.alarm_record);
+  if (history.status) {
+    const t = currentTile();
+    if (t) { t.state = history.status; t.error = history.error; }
+    updateHead();
   }
+  draw();
+  document.getElementById("wear-figure").hidden = !Charts.wear(document.getElementById("wear"), history);
+  document.getElementById("features-caption").textContent = "Features of the last segments: " +
+    (features.feature_set || "features") + " (|value|, log scale)";
+  Charts.features(document.getElementById("features"), features);
 }
 
-function drawFeatures(f) {
-  const svg = document.getElementById("features");
-  svg.textContent = "";
-  const rows = f.segments.map((s) => s.features);
-  svg.dataset.lines = String(rows.length);
-  if (!rows.length) return;
-  const W = 800, H = 200, L = 50, R = 10, T = 10, B = 20;
-  const n = rows[0].length;
-  const x = scale(0, Math.max(1, n - 1), L, W - R);
-  const mags = rows.flat().map((v) => Math.log10(Math.abs(v) + 1e-300));
-  const y = scale(Math.min(...mags), Math.max(...mags), H - B, T);
-  rows.forEach((r, i) => {
-    const shade = Math.round(200 - 150 * (i + 1) / rows.length);
-    el("polyline", { fill: "none", stroke: "rgb(" + shade + "," + shade + ",220)",
-      points: r.map((v, j) => x(j) + "," + y(Math.log10(Math.abs(v) + 1e-300))).join(" ") }, svg);
-  });
-  const t = el("text", { class: "label", x: 2, y: T + 10 }, svg);
-  t.textContent = "log10";
+function draw() {
+  if (!state.history) return;
+  Charts.control(document.getElementById("chart"), state.history,
+    document.getElementById("log-scale").checked);
 }
 
+// ------------------------------------------------------------------ alarms
 async function loadAlarms() {
   const [chart, wear] = await Promise.all([
     getJSON(API + "/alarms?limit=50"), getJSON(API + "/alarms?limit=50&kind=wear")]);
@@ -209,39 +201,166 @@ async function loadAlarms() {
   body.textContent = "";
   for (const a of rows) {
     const tr = document.createElement("tr");
-    const what = a.kind === "wear" ? "VB \u2265 " + a.limit.toFixed(0) : a.statistic.toPrecision(4);
-    for (const v of [new Date(a.time * 1000).toISOString().slice(0, 19), a.machine, a.tool,
-      a.segment_id, what]) {
-      const td = document.createElement("td");
-      td.textContent = v;
+    tr.id = "alarm-" + a.kind + "-" + a.id;
+    tr.className = a.ack_reason ? "done" : "open";
+    const what = a.kind === "wear" ? "VB \u2265 " + a.limit.toFixed(0) : Charts.fmt(a.statistic);
+    for (const v of [new Date(a.time * 1000).toISOString().slice(5, 19).replace("T", " "),
+      a.machine + " / " + a.tool, a.segment_id, what]) {
+      const td = text("td", v);
+      td.title = v;
       tr.appendChild(td);
     }
+    const td = document.createElement("td");
+    td.className = "ack";
+    if (a.ack_reason) {
+      const when = new Date(a.ack_time * 1000).toISOString().slice(11, 16);
+      td.textContent = (REASONS[a.ack_reason] || a.ack_reason) + ", " + a.ack_by + " " + when +
+        (a.ack_note ? ": " + a.ack_note : "");
+      td.title = td.textContent;
+    } else {
+      const b = text("button", "Acknowledge\u2026");
+      b.type = "button";
+      b.className = "ack-button";
+      b.onclick = () => openAck(a);
+      td.appendChild(b);
+    }
+    tr.appendChild(td);
     body.appendChild(tr);
-  }
-  const alarmed = new Set(rows.map((a) => a.machine + "/" + a.tool));
-  for (const b of document.querySelectorAll("#tools button")) {
-    b.classList.toggle("alarm", alarmed.has(b.dataset.machine + "/" + b.dataset.tool));
   }
 }
 
+function openAck(a) {
+  state.ack = a;
+  document.getElementById("ack-title").textContent = "Acknowledge " + (a.kind === "wear" ? "wear " : "") +
+    "alarm of " + a.machine + " / " + a.tool + " at segment " + a.segment_id;
+  document.getElementById("ack-error").textContent = "";
+  document.getElementById("ack-reason").value = "";
+  document.getElementById("ack-dialog").showModal();
+}
+
+async function submitAck(ev) {
+  ev.preventDefault();
+  const a = state.ack;
+  const err = document.getElementById("ack-error");
+  const body = { reason: document.getElementById("ack-reason").value,
+    by: document.getElementById("ack-by").value, kind: a.kind,
+    note: document.getElementById("ack-note").value || null };
+  if (!token()) { err.textContent = "enter the operator token (header) first"; return; }
+  try {
+    await request(API + "/machines/" + encodeURIComponent(a.machine) + "/alarms/" + a.id + "/ack",
+      { method: "POST", body: JSON.stringify(body), headers: { "Content-Type": "application/json" } });
+  } catch (e) {
+    err.textContent = e.message;
+    return;
+  }
+  document.getElementById("ack-dialog").close();
+  document.getElementById("ack-note").value = "";
+  message("alarm acknowledged (" + (REASONS[body.reason] || body.reason) + ")");
+  await Promise.all([loadAlarms(), loadTiles()]);
+  await refresh();
+}
+
+// ------------------------------------------------------------------ tool change, export
+function openChange() {
+  document.getElementById("change-title").textContent = "Tool change: " + state.machine + " / " + state.tool;
+  document.getElementById("change-error").textContent = "";
+  document.getElementById("change-dialog").showModal();
+}
+
+async function submitChange(ev) {
+  ev.preventDefault();
+  const err = document.getElementById("change-error");
+  if (!token()) { err.textContent = "enter the operator token (header) first"; return; }
+  try {
+    await request(toolBase(state.machine, state.tool) + "/change", { method: "POST" });
+  } catch (e) {
+    err.textContent = e.message;
+    return;
+  }
+  document.getElementById("change-dialog").close();
+  message("tool changed: a new life of " + state.tool + " started");
+  await loadTiles();
+  await refresh();
+}
+
+async function download(what, format) {
+  const h = state.history;
+  const url = toolBase(state.machine, state.tool) + "/export?what=" + what + "&format=" + format +
+    (h ? "&life=" + h.life : "");
+  try {
+    const r = await request(url);
+    const name = (r.headers.get("content-disposition") || "").match(/filename="([^"]+)"/);
+    const a = document.createElement("a");
+    a.href = URL.createObjectURL(await r.blob());
+    a.download = name ? name[1] : what + "." + format;
+    document.body.appendChild(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+    message("exported " + a.download);
+  } catch (e) {
+    message("export failed: " + e.message);
+  }
+}
+
+function message(s) {
+  document.getElementById("action-message").textContent = s;
+}
+
+// ------------------------------------------------------------------ live updates
 function connect() {
   const live = document.getElementById("live");
-  const source = new EventSource(API + "/events");
+  const url = API + "/events" + (token() ? "?access_token=" + encodeURIComponent(token()) : "");
+  const source = new EventSource(url);
   source.onopen = () => { live.textContent = "live"; live.className = "live on"; };
   source.onerror = () => { live.textContent = "offline"; live.className = "live off"; };
   source.addEventListener("segment", (e) => {
     const ev = JSON.parse(e.data);
     if (ev.machine === state.machine && ev.tool === state.tool) refresh();
-    if (!document.getElementById("tool-" + ev.machine + "-" + ev.tool)) loadTools();
+    scheduleTiles();
   });
-  source.addEventListener("alarm", () => loadAlarms());
-  source.addEventListener("wear_alarm", () => loadAlarms());
-  source.addEventListener("life", () => { loadTools(); refresh(); });
+  source.addEventListener("alarm", () => { loadAlarms(); scheduleTiles(); });
+  source.addEventListener("wear_alarm", () => { loadAlarms(); scheduleTiles(); });
+  source.addEventListener("life", () => { scheduleTiles(); refresh(); });
   source.addEventListener("wear", (e) => {
     const ev = JSON.parse(e.data);
     if (ev.machine === state.machine && ev.tool === state.tool) refresh();
   });
+  return source;
 }
 
-loadTools().then(loadAlarms);
-connect();
+// tiles follow the events, at most one reload per half second
+let tilesTimer = null;
+function scheduleTiles() {
+  if (tilesTimer) return;
+  tilesTimer = setTimeout(() => { tilesTimer = null; loadTiles().catch(() => {}); }, 500);
+}
+
+function init() {
+  const input = document.getElementById("token");
+  input.value = token();
+  let source = null;
+  input.onchange = () => {
+    sessionStorage.setItem(TOKEN_KEY, input.value.trim());
+    if (source) source.close();
+    source = connect();
+  };
+  document.getElementById("log-scale").onchange = draw;
+  document.getElementById("ack-form").onsubmit = submitAck;
+  document.getElementById("ack-cancel").onclick = () => document.getElementById("ack-dialog").close();
+  document.getElementById("change-tool").onclick = openChange;
+  document.getElementById("change-form").onsubmit = submitChange;
+  document.getElementById("change-cancel").onclick = () => document.getElementById("change-dialog").close();
+  document.getElementById("export-csv").onclick = () => download("history", "csv");
+  document.getElementById("export-parquet").onclick = () => download("history", "parquet");
+  document.getElementById("export-alarms").onclick = () => download("alarms", "csv");
+  window.addEventListener("resize", () => Charts.resize());
+  // acknowledgements made elsewhere are not in the event stream: reload every 15 s
+  setInterval(() => { loadTiles().catch(() => {}); loadAlarms().catch(() => {}); }, 15000);
+  loadTiles().then(loadAlarms).catch((e) => {
+    document.getElementById("status").textContent = "could not load: " + e.message;
+  });
+  source = connect();
+}
+
+init();
