@@ -44,10 +44,11 @@ def _table(tmp_path, n_files=12, n_train_files=5):
     return path, f"layer <= {(n_train_files - 1) // 3 + 1} and not (layer == 2 and round == 3)"
 
 
-@pytest.fixture
-def scored(tmp_path):
-    path, where = _table(tmp_path)
-    mon, _ = train_on_table(path, where, window=3, limit="kde", alpha=0.01, run_length=3)
+@pytest.fixture(scope="module")
+def scored(tmp_path_factory):
+    path, where = _table(tmp_path_factory.mktemp("plot"))
+    mon, _ = train_on_table(path, where, window=3, limit="kde", alpha=0.01, run_length=3,
+                            arl=False)
     res, sel = monitor_table(mon, path)
     return mon, res, sel, training_rows(mon, path, sel.tool)
 
