@@ -139,6 +139,7 @@ def test_an_unknown_monitor_keyword_is_refused_on_put_with_the_nearest_name(api)
 @pytest.mark.parametrize(("monitor", "pattern"), [
     ({"window": "20"}, "window must be a positive integer"),
     ({"window": 10**9}, "exceeds the service's limit"),
+    ({"arl": True, "arl_reps": 50_000, "arl_max_len": 100_000}, "simulated chart steps"),
     ({"alpha": [0.1]}, "must be a number, string, boolean or null"),
     ({"chart": "x" * 100}, "string of 100 characters"),
     ({"limit": "nonsense"}, "limit must be one of"),

@@ -40,6 +40,10 @@ MAX_SETTING: dict[str, int] = {
     "arl_boot": 10_000, "arl_boot_reps": 10_000,
 }
 
+#: Most simulated chart steps of the ARL estimate at the end of a teach-in
+#: (``arl_reps x arl_max_len``; the defaults give 10⁶).
+MAX_ARL_STEPS = 100_000_000
+
 #: Longest teach-in the service accepts: 10⁷ segments (a year and more of 1 s every 5 s)
 #: or 10⁸ s.
 MAX_TEACH_IN_SEGMENTS = 10_000_000
@@ -153,6 +157,7 @@ def check_monitor_settings(settings: object) -> dict[str, Any]:
             raise DataError(f"monitor setting {key}={value} exceeds the service's limit of "
                             f"{bound}")
         kwargs[key] = value
+    _check_arl_work({**Monitor().get_params(), **kwargs})
     try:
         Monitor(**kwargs)._validate_params()
     except ToolwatchError:
@@ -161,6 +166,24 @@ def check_monitor_settings(settings: object) -> dict[str, Any]:
         raise DataError(f"monitor settings cannot be used ({' '.join(str(exc).split())[:200]}"
                         ")") from None
     return dict(settings)
+
+
+def _check_arl_work(params: dict[str, Any]) -> None:
+    """The ARL simulation at the end of a teach-in: at most :data:`MAX_ARL_STEPS` chart
+    steps, and as many again for its bootstrap (100 times the defaults)."""
+    if not params.get("arl"):
+        return
+    numbers = [params.get(k) for k in ("arl_reps", "arl_max_len", "arl_boot", "arl_boot_reps")]
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in numbers):
+        return  # the monitor's own check names the bad value
+    reps, max_len, boot, boot_reps = (int(v) for v in numbers)  # type: ignore[arg-type]
+    for name, steps, bound in (("arl_reps x arl_max_len", reps * max_len, MAX_ARL_STEPS),
+                               ("arl_boot x arl_boot_reps x arl_max_len",
+                                boot * boot_reps * max_len, 10 * MAX_ARL_STEPS)):
+        if steps > bound:
+            raise DataError(f"monitor settings ask for {steps:.3g} simulated chart steps "
+                            f"({name}) at the end of each teach-in; the service's limit "
+                            f"is {bound:.0e}")
 
 
 def check_extractor(config: object) -> None:
