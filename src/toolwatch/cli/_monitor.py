@@ -36,6 +36,8 @@ def train(
     run_length: int = typer.Option(7, "--run-length", help="Successive points for an alarm."),
     singular: str = typer.Option("raise", "--singular",
                                  help="Singular in-control covariance: raise or drop."),
+    arl: bool = typer.Option(True, "--arl/--no-arl",
+                             help="Estimate the ARLs (simulation, bootstrap, round refits)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Train a monitor on part of a feature table and save it to one JSON file.
@@ -52,7 +54,8 @@ def train(
     mon, sel = train_on_table(features, train_where, tool, group_by, chart=chart,
                               pca=not no_pca,
                               n_components=n_comp, window=window, scale=scale, limit=limit,
-                              alpha=alpha, run_length=run_length, singular=singular)
+                              alpha=alpha, run_length=run_length, singular=singular,
+                              arl=arl)
     mon.save(out, extra={"extraction": read_features_config(features).get("extraction")})
     summary = {**train_summary(mon, sel), "monitor": str(out)}
     rep = summary["arl_report"]

@@ -211,9 +211,10 @@ class ExtractConfig:
                 raise DataError(
                     f"the order-{self.orders} band of --band {self.band[0]:g} "
                     f"{self.band[1]:g} reaches {top:g} Hz, not below {BAND_FRACTION:g} x "
-                    f"{how} {rate:g} Hz = {BAND_FRACTION * rate:g} Hz (recording at "
-                    f"{fs:g} Hz{at}); give --band F1 F2 with {self.orders} x F2 < "
-                    f"{BAND_FRACTION * rate:g} Hz, fewer --orders, or --features stats")
+                    f"{how} {rate:g} Hz = {BAND_FRACTION * rate:g} Hz (recording "
+                    f"{where + ' ' if where else ''}at {fs:g} Hz); give --band F1 F2 with "
+                    f"{self.orders} x F2 < {BAND_FRACTION * rate:g} Hz, fewer --orders, or "
+                    "--features stats")
         return rate
 
     def preprocessor(self, fs: float, *, check_band: bool = True) -> Any:
