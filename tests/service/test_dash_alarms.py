@@ -94,7 +94,7 @@ def test_states_follow_the_chart_and_the_acknowledgements(api):
         seen.add(state)
         if state == "alarm":
             break
-    assert seen >= {"learning", "ok", "alarm"}
+    assert seen >= {"learning", "ok", "warning", "alarm"}  # the run counts 1..7 first
     assert tile(api)["feature_set"] == "signal statistics (output channel)"
     # the alarm is latched: it stays after a point under the limit, until acknowledged
     alarms = api.get("/api/v1/alarms", params={"machine": "M1"}).json()

@@ -1,5 +1,6 @@
 """The operator dashboard in real Chromium (Playwright): a tile going learning -> OK ->
-alarm -> acknowledged -> new life, tick labels on both axes, export, tool change.
+alarm -> acknowledged -> new life, tick labels on both axes, export, tool change, and a
+failed teach-in shown with its error.
 
 With ``TOOLWATCH_SCREENSHOTS=docs/img`` the screenshots of each state are written there
 (the ones docs/service.md shows); otherwise into the test's temporary folder.
@@ -156,6 +157,22 @@ def test_operator_dashboard_from_teach_in_to_tool_change(tmp_path, servers, requ
             wait('#chart[data-segments="0"]')
             assert f"(life {answers[0]['life']})" not in page.locator("#title").text_content()
             shot("new-life")
+
+            # a teach-in too short for the chart: tool T8's tile says "failed", with why
+            r = client.put("/api/v1/machines/M1/operations/drill",
+                           json={"extractor": STATS, "monitor": MONITOR,
+                                 "teach_in_segments": 10})
+            assert r.status_code == 200, r.text
+            for i in range(10):
+                r = client.post("/api/v1/machines/M1/features",
+                                json={"tool": "T8", "operation": "drill", "segment_id": f"d{i}",
+                                      "features": X[i].tolist(), "time": 1.8e9 + 5.0 * i})
+                assert r.status_code == 200, r.text
+            wait('#tool-M1-T8[data-state="failed"]')
+            page.click("#tool-M1-T8")
+            wait('#error:has-text("training has 10 samples")')
+            assert page.locator("#state").text_content() == "failed"
+            shot("failed")
         finally:
             browser.close()
     assert errors == []  # no script error, no refused resource (the CSP allows only 'self')

@@ -108,6 +108,7 @@ async function select(machine, tool) {
   for (const id of ["change-tool", "export-csv", "export-parquet", "export-alarms"]) {
     document.getElementById(id).disabled = false;
   }
+  message("");
   updateHead();
   await refresh();
 }
@@ -173,7 +174,9 @@ async function refreshOnce() {
       ", " + bound(last.wear_upper_um) + "]" + (last.wear_alarm ? ", WEAR ALARM" : "");
   }
   document.getElementById("status").textContent = status;
-  document.getElementById("record").textContent = recordText(history.alarm_record);
+  const rec = history.alarm_record;
+  document.getElementById("record").textContent =
+    rec && (rec.in_control_segments || rec.alarms) ? recordText(rec) : "";
   if (history.status) {
     const t = currentTile();
     if (t) { t.state = history.status; t.error = history.error; }
