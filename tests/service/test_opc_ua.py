@@ -84,7 +84,7 @@ def test_cnc_tool_change_starts_a_life_and_the_state_is_published(engine):
                            tool_node="ns=2;s=Channel1.ActiveTool",
                            program_node="ns=2;s=Channel1.ActiveProgram",
                            operations={"O1000": "op"}, tool_format="T{}", interval=0.05,
-                           settle=0.05, retry_initial=0.2)
+                           settle=0.05, retry_initial=0.2, on_status=tw.cnc_status)
         reader = Client(f"opc.tcp://127.0.0.1:{tw_port}/toolwatch/")
         try:
             await client.start()
@@ -115,6 +115,10 @@ def test_cnc_tool_change_starts_a_life_and_the_state_is_published(engine):
             sub = await reader.create_subscription(50, events)
             await sub.subscribe_events(messages, alert_type)
 
+            await tw.flush()
+            cnc_state = await reader.nodes.objects.get_child(
+                [f"{ns}:Machines", f"{ns}:M1", f"{ns}:CncConnection", f"{ns}:State"])
+            assert await cnc_state.read_value() == "connected"
             results = await asyncio.to_thread(post, len(X), X, "T1")
             await tw.flush()
             onset = next(r for r in results if r.alarm)

@@ -10,6 +10,8 @@ followed and what is not)::
             Limit, Run, Above, Alarm, Seq, SegmentId, LastUpdate
             LastAlarm/ Time, SegmentId, Operation, Life, Statistic, Limit, Run
         Notification/Messages                      event notifier (MessagesType-like)
+        CncConnection/ State, Endpoint, Error, Tool, Operation, Program
+                                                   toolwatch's CNC client (if one runs)
 
 Every variable is read-only and has the string node id
 ``ns=<toolwatch>;s=<machine>/<path>`` (e.g. ``M1/Monitoring/T1/State``), so a PLC can
@@ -67,6 +69,8 @@ _VARIABLES: dict[str, Any] = {
     "Phase": "retired", "Statistic": math.nan, "Limit": math.nan, "Run": 0, "Above": False,
     "Alarm": False, "Seq": 0, "SegmentId": "", "LastUpdate": None,
 }
+_CNC_VARIABLES = {"State": "state", "Endpoint": "endpoint", "Error": "error", "Tool": "tool",
+                  "Operation": "operation", "Program": "program"}
 _ALARM_VARIABLES: dict[str, Any] = {
     "Time": None, "SegmentId": "", "Operation": "", "Life": 0, "Statistic": math.nan,
     "Limit": math.nan, "Run": 0,
@@ -185,12 +189,16 @@ class OpcUaServer:
         """Take one engine event (from any thread); it is applied on the server's loop."""
         loop, q = self._loop, self._queue
         if loop is None or q is None or event.get("type") not in (
-                "segment", "alarm", "wear_alarm", "life", "ack"):
+                "segment", "alarm", "wear_alarm", "life", "ack", "cnc"):
             return
         try:
             loop.call_soon_threadsafe(q.put_nowait, event)
         except RuntimeError:  # the loop closed: the server is stopping
             pass
+
+    def cnc_status(self, status: dict[str, Any]) -> None:
+        """Publish a CNC client's :meth:`~CncClient.status` (its ``on_status`` callback)."""
+        self({"type": "cnc", **status})
 
     async def flush(self) -> None:
         """Wait until the events handed over so far are published with their states."""
@@ -261,6 +269,9 @@ class OpcUaServer:
 
     async def _apply(self, event: dict[str, Any]) -> None:
         kind = event["type"]
+        if kind == "cnc":
+            await self._cnc(event)
+            return
         machine, tool = str(event["machine"]), str(event["tool"])
         entry = await self._tool(machine, tool)
         if kind == "segment":
@@ -362,6 +373,22 @@ class OpcUaServer:
                 ua.QualifiedName(name, self.ns), *_variant(name, value))
         self._tools[(machine, tool)] = entry
         return entry
+
+    async def _cnc(self, status: dict[str, Any]) -> None:
+        from asyncua import ua
+
+        machine = str(status["machine"])
+        known = await self._machine(machine)
+        if "cnc" not in known:
+            node = await known["node"].add_object(self._id(machine, "CncConnection"),
+                                                  ua.QualifiedName("CncConnection", self.ns))
+            known["cnc"] = {name: await node.add_variable(
+                self._id(machine, "CncConnection", name), ua.QualifiedName(name, self.ns), "")
+                for name in _CNC_VARIABLES}
+        for name, key in _CNC_VARIABLES.items():
+            value = status.get(key)
+            await known["cnc"][name].write_value(ua.Variant("" if value is None else str(value),
+                                                            ua.VariantType.String))
 
     async def _publish(self, entry: _Tool) -> None:
         for nodes, values in ((entry.nodes, entry.values), (entry.alarm_nodes, entry.last_alarm)):

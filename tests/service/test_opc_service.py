@@ -1,0 +1,71 @@
+"""The service's OPC UA glue: an unreachable CNC is shown as "disconnected" over HTTP."""
+
+from __future__ import annotations
+
+import time
+from contextlib import asynccontextmanager
+
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from svc_helpers import free_port
+
+from toolwatch._errors import ToolwatchError
+from toolwatch.service._opcua_service import (
+    CncSettings,
+    OpcUaService,
+    opcua_router,
+    parse_operations,
+)
+
+
+def app_with(service: OpcUaService) -> FastAPI:
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI):
+        await service.start()
+        yield
+        await service.stop()
+
+    app = FastAPI(lifespan=lifespan)
+    app.state.opcua = service
+    app.include_router(opcua_router())
+    return app
+
+
+def test_unreachable_cnc_is_shown_disconnected_and_the_service_answers(engine):
+    url = f"opc.tcp://127.0.0.1:{free_port()}/cnc/"  # nothing listens there
+    service = OpcUaService(engine, None, [CncSettings(url, "M1", "ns=2;s=ActiveTool")])
+    for client in service.clients:
+        client.retry_initial, client.retry_max = 0.05, 0.2
+    with TestClient(app_with(service)) as http:
+        deadline = time.monotonic() + 15
+        while True:
+            body = http.get("/api/v1/cnc").json()
+            cnc = body["cnc"][0]
+            if cnc["state"] == "disconnected" and cnc["attempts"] >= 2 or \
+                    time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+    assert body["server"] is None
+    assert cnc["state"] == "disconnected" and cnc["machine"] == "M1"
+    assert cnc["endpoint"] == url and cnc["error"]
+    assert 0 <= cnc["retry_in_s"] <= 0.2
+    assert cnc["tool"] is None and cnc["pending_tool_changes"] == 0
+    assert service.clients[0].state == "stopped"  # the lifespan's end stopped it
+    assert service.context("M1").tool is None and service.context("M2") is None
+
+
+def test_a_service_without_opcua_answers_an_empty_status():
+    app = FastAPI()
+    app.include_router(opcua_router())
+    assert TestClient(app).get("/api/v1/cnc").json() == {"server": None, "cnc": []}
+
+
+def test_bad_cnc_settings_are_one_line(engine):
+    assert parse_operations(["O1000=rough", "O2000=finish"]) == {"O1000": "rough",
+                                                                 "O2000": "finish"}
+    with pytest.raises(ToolwatchError, match="--cnc-operation must be PROGRAM=OPERATION"):
+        parse_operations(["O1000"])
+    twice = [CncSettings("opc.tcp://a:4840", "M1", "ns=2;s=T")] * 2
+    with pytest.raises(ToolwatchError, match="one CNC per machine"):
+        OpcUaService(engine, None, twice)
