@@ -276,3 +276,36 @@ def test_error_answers_close_the_connection_and_good_ones_keep_it(api):
               api.get("/api/v1/alarms", params={"kind": "x"})):
         assert r.status_code >= 400
         assert r.headers["connection"] == "close"
+
+
+def test_oversized_bodies_are_413_declared_or_chunked(api):
+    big = b"x" * (LIMITS.max_bytes + 70_000)
+    r = api.post("/api/v1/machines/M1/monitors", data={"tool": "T5"},
+                 files={"monitor": ("m.json", big)})
+    _one_error(r, 413, "exceeds the limit")
+
+    def chunks():
+        for i in range(0, len(big), 50_000):
+            yield big[i:i + 50_000]
+
+    # multipart without a declared length: counted as it streams
+    boundary = "b0undary"
+    form = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"tool\"\r\n\r\nT5\r\n"
+            f"--{boundary}\r\nContent-Disposition: form-data; name=\"monitor\"; "
+            f"filename=\"m.json\"\r\nContent-Type: application/json\r\n\r\n").encode()
+
+    def multipart():
+        yield form
+        yield from chunks()
+        yield f"\r\n--{boundary}--\r\n".encode()
+
+    r = api.post("/api/v1/machines/M1/monitors", content=multipart(),
+                 headers={"content-type": f"multipart/form-data; boundary={boundary}"})
+    _one_error(r, 413, "exceeds the limit")
+    r = api.post("/api/v1/machines/M1/segments", content=chunks(),
+                 params={"tool": "T1", "operation": "op1", "segment_id": "c", "fs": FS})
+    _one_error(r, 413, "exceeds the limit")
+    r = api.put("/api/v1/machines/M1/operations/op3", content=chunks(),
+                headers={"content-type": "application/json"})
+    _one_error(r, 413, "exceeds the limit")
+    assert _rows(api, segments) == 0

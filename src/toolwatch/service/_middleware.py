@@ -4,10 +4,11 @@ In order, for each HTTP request:
 
 1. **Read access** - with read authentication on, a read of the API, the event stream or
    ``/metrics`` without a known token is answered 401 before routing.
-2. **JSON bodies** - a POST/PUT/PATCH whose body is JSON (or has no content type, which
+2. **Bodies** - a POST/PUT/PATCH whose body is JSON (or has no content type, which
    FastAPI parses as JSON) is read up to the upload limit (413 beyond) and checked by
    :func:`toolwatch.service._settings.load_json` (nesting depth, finite numbers): 422
-   with one line, before FastAPI parses it. Segment uploads stream past untouched.
+   with one line, before FastAPI parses it. Other bodies (segment uploads, multipart
+   monitor files) stream through a counter: 413 past the limit, declared or not.
 3. **Answer headers** - the security headers (:mod:`toolwatch.service._security`) on
    every answer, and ``Connection: close`` on every error answer (status >= 400), so a
    client never reuses a connection the server is about to drop.
@@ -27,6 +28,7 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from starlette.datastructures import Headers, MutableHeaders
+from starlette.exceptions import HTTPException
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -125,6 +127,8 @@ class ServiceMiddleware:
             rejection = await self._admit(scope)
             if rejection is None and _is_json_body(scope):
                 receive, rejection = await self._guard_json(scope, receive)
+            elif rejection is None and method in ("POST", "PUT", "PATCH"):
+                receive, rejection = self._limit_body(scope, receive)
             if rejection is not None:
                 await rejection(scope, receive, send_with_headers)
             else:
@@ -193,6 +197,28 @@ class ServiceMiddleware:
             return await receive()
 
         return replay, None
+
+    def _limit_body(self, scope: Scope, receive: Receive
+                    ) -> tuple[Receive, Responder | None]:
+        """Other bodies (segments, multipart monitor files): 413 once they pass the limit
+        plus 64 KiB of multipart framing, declared or not (before a form is spooled)."""
+        limit = self.max_json_bytes + 65536
+        declared = Headers(scope=scope).get("content-length")
+        if declared is not None and declared.isdigit() and int(declared) > limit:
+            return receive, _error(413, f"upload of {declared} bytes exceeds the limit of "
+                                        f"{self.max_json_bytes} bytes; send shorter segments")
+        size = 0
+
+        async def limited() -> Message:
+            nonlocal size
+            message = await receive()
+            size += len(message.get("body", b""))
+            if size > limit:
+                raise HTTPException(413, f"upload exceeds the limit of {self.max_json_bytes} "
+                                         "bytes; send shorter segments")
+            return message
+
+        return limited, None
 
     async def _last_resort(self, exc: Exception, scope: Scope, receive: Receive, send: Send,
                            state: dict[str, Any]) -> None:
