@@ -83,7 +83,8 @@ def test_operator_dashboard_from_teach_in_to_tool_change(tmp_path, servers, requ
             def shot(name: str) -> None:
                 page.wait_for_timeout(300)  # let uPlot finish its frame
                 png = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
-                png.quantize(colors=64).save(shots / f"dash-{name}.png", optimize=True)
+                png.quantize(colors=128, method=Image.Quantize.FASTOCTREE).save(
+                    shots / f"dash-{name}.png", optimize=True)
 
             # the first tool is selected without a click: the chart is not empty
             tile_state("learning")
