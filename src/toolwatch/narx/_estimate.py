@@ -11,7 +11,7 @@ from typing import Any
 
 import numba
 import numpy as np
-from scipy import linalg, optimize
+from scipy import linalg
 
 from toolwatch._checks import check_signal_pair
 from toolwatch._errors import DataError, ModelError
@@ -21,6 +21,7 @@ from toolwatch.narx._dictionary import (
     candidate_terms,
     dictionary_columns,
 )
+from toolwatch.narx._evolution import evolve_1d
 from toolwatch.narx._frols import _frols_signals, qr_project
 from toolwatch.narx._model import NarxModel, Term, _lag_matrix
 
@@ -260,8 +261,8 @@ def search_lambda(
     seed : int, optional
         Seed of the evolutionary search (deterministic).
     popsize, maxiter : int, optional
-        Population size (at least 5) and generations of
-        ``scipy.optimize.differential_evolution`` (default 20 and 2).
+        Population size (at least 5) and generations of the differential evolution
+        (default 20 and 2).
     tol : float, optional
         Its relative convergence tolerance on the population's objective values.
 
@@ -294,12 +295,16 @@ def search_lambda(
 
     The search is one-dimensional, so it is kept small and each generation is one call:
     the initial population is ``popsize`` values of ``x`` evenly spaced over the bounds
-    (both ends included), ``vectorized=True`` hands a whole generation to the objective,
-    which solves all its ridge problems from one SVD (``O(M0²)`` per λ), finds all AR
+    (both ends included), a whole generation goes to the objective in one call, which
+    solves all its ridge problems from one SVD (``O(M0²)`` per λ), finds all AR
     poles in one batched eigenvalue call and runs all free runs in one compiled loop that
-    scores each run as it goes and stops it once unbounded. ``polish=False``; the best
-    ``x`` is evaluated once more, exactly, for the result. The seed fixes the mutations:
-    the result is deterministic.
+    scores each run as it goes and stops it once unbounded. No polishing; the best ``x``
+    is evaluated once more, exactly, for the result. The evolution is
+    ``scipy.optimize.differential_evolution(..., seed=seed, polish=False,
+    vectorized=True, updating="deferred")`` step for step, random draws included
+    (:func:`toolwatch.narx._evolution.evolve_1d`, which skips SciPy's set-up and
+    per-candidate calls; same ``x``). The seed fixes the mutations: the result is
+    deterministic.
 
     References
     ----------
@@ -372,13 +377,12 @@ def _search(
         tried.append((xs, margin))
         return obj, margin, bounded, nmse, coef
 
-    res = optimize.differential_evolution(
+    res = evolve_1d(  # scipy.optimize.differential_evolution's steps, without its set-up
         lambda X: evaluate(np.asarray(X, dtype=float).reshape(-1))[0],
-        [(math.log10(lo), math.log10(hi))], seed=seed, popsize=popsize, maxiter=maxiter,
-        tol=tol, polish=False, vectorized=True, updating="deferred",
-        init=np.linspace(math.log10(lo), math.log10(hi), max(popsize, 5))[:, None],
+        (math.log10(lo), math.log10(hi)), seed=seed, maxiter=maxiter, tol=tol,
+        init=np.linspace(math.log10(lo), math.log10(hi), max(popsize, 5)),
     )
-    x_best = float(res.x[0])
+    x_best = res.x
     n_tried = len(np.unique(np.concatenate([x for x, _ in tried])))
     obj_a, margin_a, bounded_a, nmse_a, coef_a = evaluate(np.array([x_best]))  # exact, final
     obj, margin, bounded, nmse = (float(obj_a[0]), float(margin_a[0]), bool(bounded_a[0]),

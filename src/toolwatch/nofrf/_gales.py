@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import itertools
 import operator
-from collections import defaultdict
+from functools import lru_cache
 
+import numba
 import numpy as np
-from scipy import signal
 
 from toolwatch._checks import as_signal, check_finite
 from toolwatch._errors import ModelError, ToolwatchError
@@ -95,12 +96,13 @@ def gales(model: NarxModel, u: object, orders: int = 3) -> list[np.ndarray]:
     .. math:: y^{L}_{m,1}(t) = y_m(t - l_1), \\qquad
               y^{L}_{m,j}(t) = \\sum_{i=1}^{m-j+1} y_i(t - l_j)\\, y^{L}_{m-i,j-1}(t),
 
-    evaluated here by dynamic programming over whole arrays: each partial product
-    :math:`y^L_{m,j}` is computed once per lag prefix and order and shared by every term
-    that starts with that prefix. Each order then costs one ``scipy.signal.lfilter`` call;
-    there is no per-sample Python loop and no symbolic GFRF. Linear input terms
-    (``p = 0, q = 1``) force order 1 only; pure input terms of degree ``q`` force order
-    ``q`` only.
+    unrolled here: the compositions of every ``(p, m)`` are tabulated once, and one
+    compiled pass per order (numba, cached on disk) adds each term's products over the
+    time axis and then runs the AR recursion of Eq. 8 in place, so there is no Python
+    loop over terms, no temporary array per partial product and no symbolic GFRF. Terms
+    with an input factor are summed only while the input (plus the largest lag) lasts.
+    Linear input terms (``p = 0, q = 1``) force order 1 only; pure input terms of degree
+    ``q`` force order ``q`` only.
 
     References
     ----------
@@ -127,91 +129,128 @@ def gales(model: NarxModel, u: object, orders: int = 3) -> list[np.ndarray]:
     return gale_orders(model, u, check_orders(orders))
 
 
-def gale_orders(
-    model: NarxModel,
-    u: np.ndarray,
-    n_max: int,
-    u_products: dict[tuple[int, ...], np.ndarray] | None = None,
-) -> list[np.ndarray]:
+def gale_orders(model: NarxModel, u: np.ndarray, n_max: int) -> list[np.ndarray]:
     """:func:`gales` without the input checks, for callers that have made them.
 
-    ``u_products`` caches ``prod_i u(t - m_i)`` by input-lag tuple; it depends only on
-    ``u``, so a caller evaluating many models at one excitation passes the same dict.
+    Returns views into one ``(n_max, lead + n)`` array (``lead`` zeros before each order).
     """
     n = len(u)
     lead = max(model.max_lag, 1)
-    # x(t - l) is the view x_pad[lead - l : lead - l + n] of the signal behind `lead` zeros
-    u_pad = np.concatenate((np.zeros(lead), u))
+    u_pad = np.concatenate((np.zeros(lead), np.asarray(u, dtype=float)))
     nonzero = np.flatnonzero(u)
     # terms with an input factor vanish after the input has ended plus the largest lag
     support = min(n, int(nonzero[-1]) + 1 + lead) if nonzero.size else 0
-    cache = {} if u_products is None else u_products
+    # every term but the AR part (left-hand side of Eq. 8) forces some order
+    forcing = [(t, float(c)) for t, c in zip(model.terms, model.coef, strict=True)
+               if not (len(t.y_lags) == 1 and not t.u_lags)]
+    width = max((max(len(t.y_lags), len(t.u_lags)) for t, _ in forcing), default=1)
+    ylag = np.zeros((len(forcing), max(width, 1)), dtype=np.int64)
+    ulag = np.zeros_like(ylag)
+    n_y = np.zeros(len(forcing), dtype=np.int64)
+    n_u = np.zeros(len(forcing), dtype=np.int64)
+    for k, (term, _) in enumerate(forcing):
+        n_y[k], n_u[k] = len(term.y_lags), len(term.u_lags)
+        ylag[k, :n_y[k]] = term.y_lags
+        ulag[k, :n_u[k]] = term.u_lags
+    coef = np.array([c for _, c in forcing], dtype=float)
+    comp, start, count = _compositions(int(n_y.max(initial=1)), n_max)
+    ar = np.ascontiguousarray(model.ar_coefficients(), dtype=float)
+    y_all = _gale_kernel(u_pad, lead, support, n_max, ar, coef, ylag, ulag, n_y, n_u,
+                         comp, start, count)
+    return [y_all[i, lead:] for i in range(n_max)]
 
-    def u_product(lags: tuple[int, ...]) -> np.ndarray:
-        if lags not in cache:
-            prod = u_pad[lead - lags[0]: lead - lags[0] + n].copy()
-            for lag in lags[1:]:
-                prod *= u_pad[lead - lag: lead - lag + n]
-            cache[lags] = prod
-        return cache[lags][:support]
 
-    # Split the terms: AR part c_{1,0}; pure input c_{0,q}; the rest grouped by y-lags,
-    # with q = 0 (pure output: a plain coefficient) or q >= 1 (a weight over the support).
-    pure_input: dict[int, np.ndarray] = {}
-    weighted: dict[tuple[int, ...], dict[int, np.ndarray]] = defaultdict(dict)
-    pure_output: dict[tuple[int, ...], float] = {}
-    for term, c in zip(model.terms, model.coef, strict=True):
-        p, q = len(term.y_lags), len(term.u_lags)
-        if p == 1 and q == 0:
-            continue  # the AR part, left-hand side of Eq. 8
-        if q == 0:
-            pure_output[term.y_lags] = float(c)
-            continue
-        w = float(c) * u_product(term.u_lags)
-        table = pure_input if p == 0 else weighted[term.y_lags]
-        table[q] = table[q] + w if q in table else w
+@lru_cache(maxsize=32)
+def _compositions(p_max: int, n_max: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every composition of ``m`` into ``p`` parts >= 1, for ``p <= p_max``, ``m <= n_max``.
 
-    ar = model.ar_coefficients()
-    den = np.concatenate(([1.0], -ar))
+    Returns the rows (one composition each, 0-padded to ``p_max``) and, indexed by
+    ``[p, m]``, the first row and the number of rows of that ``(p, m)``.
+    """
+    rows: list[tuple[int, ...]] = []
+    start = np.zeros((p_max + 1, n_max + 1), dtype=np.int64)
+    count = np.zeros_like(start)
+    for p in range(1, p_max + 1):
+        for m in range(p, n_max + 1):
+            start[p, m] = len(rows)
+            for cuts in itertools.combinations(range(1, m), p - 1):
+                bounds = (0, *cuts, m)
+                rows.append(tuple(b - a for a, b in itertools.pairwise(bounds)))
+            count[p, m] = len(rows) - start[p, m]
+    table = np.zeros((max(len(rows), 1), p_max), dtype=np.int64)
+    for r, parts in enumerate(rows):
+        table[r, :len(parts)] = parts
+    for arr in (table, start, count):
+        arr.setflags(write=False)
+    return table, start, count
 
-    y_pads: list[np.ndarray] = []
-    partial: dict[tuple[tuple[int, ...], int], np.ndarray] = {}
 
-    def y_at(i: int, lag: int) -> np.ndarray:
-        return y_pads[i - 1][lead - lag: lead - lag + n]
+@numba.njit(cache=True)
+def _gale_kernel(
+    u_pad: np.ndarray, lead: int, support: int, n_max: int, ar: np.ndarray,
+    coef: np.ndarray, ylag: np.ndarray, ulag: np.ndarray, n_y: np.ndarray, n_u: np.ndarray,
+    comp: np.ndarray, start: np.ndarray, count: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - compiled
+    """Orders 1..n_max of Eq. 8-9, each behind ``lead`` zeros: ``out[i, lead + t] = y_{i+1}(t)``.
 
-    def product(prefix: tuple[int, ...], m: int) -> np.ndarray:
-        """Eq. 9: sum over compositions of m into len(prefix) parts of prod y_i(t - l)."""
-        key = (prefix, m)
-        if key not in partial:
-            j = len(prefix)
-            if j == 1:
-                partial[key] = y_at(m, prefix[0])
-            else:
-                head, lag = prefix[:-1], prefix[-1]
-                acc = y_at(1, lag) * product(head, m - 1)
-                for i in range(2, m - (j - 1) + 1):
-                    acc += y_at(i, lag) * product(head, m - i)
-                partial[key] = acc
-        return partial[key]
-
-    y_orders: list[np.ndarray] = []
+    Term ``k`` (coefficient ``coef[k]``, output lags ``ylag[k, :n_y[k]]``, input lags
+    ``ulag[k, :n_u[k]]``) adds to the forcing of order ``n`` the sum, over compositions
+    ``i_1 + ... + i_p = n - q``, of ``c prod_j y_{i_j}(t - l_j) prod_i u(t - m_i)``; each
+    order then runs the AR recursion ``y_n(t) = f_n(t) + sum_l a_l y_n(t - l)``.
+    """
+    n = u_pad.shape[0] - lead
+    out = np.zeros((n_max, lead + n))
+    forcing = np.empty(n)
+    weight = np.empty(n)
+    prod = np.empty(n)
     for order in range(1, n_max + 1):
-        forcing = np.zeros(n)
-        head = forcing[:support]
-        if order in pure_input:
-            head += pure_input[order]
-        for ylags, by_q in weighted.items():
-            for q, w in by_q.items():
-                if order - q >= len(ylags):
-                    head += w * product(ylags, order - q)[:support]
-        for ylags, c in pure_output.items():
-            if order >= len(ylags):
-                forcing += c * product(ylags, order)
-        if ar.size and np.any(forcing):
-            y_n = signal.lfilter([1.0], den, forcing)  # Eq. 8: the AR part, one filter run
-        else:
-            y_n = forcing
-        y_orders.append(y_n)
-        y_pads.append(np.concatenate((np.zeros(lead), y_n)))
-    return y_orders
+        forcing[:] = 0.0
+        for k in range(coef.shape[0]):
+            p, q = n_y[k], n_u[k]
+            m = order - q
+            if m < p or (p == 0 and m != 0):
+                continue
+            span = support if q > 0 else n
+            c = coef[k]
+            for t in range(span):
+                weight[t] = c
+            for j in range(q):
+                base = lead - ulag[k, j]
+                for t in range(span):
+                    weight[t] *= u_pad[base + t]
+            if p == 0:  # pure input term: forces order q only
+                for t in range(span):
+                    forcing[t] += weight[t]
+                continue
+            for r in range(start[p, m], start[p, m] + count[p, m]):
+                # one fused pass per composition (p <= 3 written out: the usual degrees)
+                ya = out[comp[r, 0] - 1, lead - ylag[k, 0]:]
+                if p == 1:
+                    for t in range(span):
+                        forcing[t] += weight[t] * ya[t]
+                    continue
+                yb = out[comp[r, 1] - 1, lead - ylag[k, 1]:]
+                if p == 2:
+                    for t in range(span):
+                        forcing[t] += weight[t] * ya[t] * yb[t]
+                    continue
+                yc = out[comp[r, 2] - 1, lead - ylag[k, 2]:]
+                if p == 3:
+                    for t in range(span):
+                        forcing[t] += weight[t] * ya[t] * yb[t] * yc[t]
+                    continue
+                for t in range(span):
+                    prod[t] = weight[t] * ya[t] * yb[t] * yc[t]
+                for j in range(3, p):
+                    yj = out[comp[r, j] - 1, lead - ylag[k, j]:]
+                    for t in range(span):
+                        prod[t] *= yj[t]
+                for t in range(span):
+                    forcing[t] += prod[t]
+        y = out[order - 1]
+        for t in range(n):  # Eq. 8: the AR part, left-hand side
+            acc = forcing[t]
+            for i in range(ar.shape[0]):
+                acc += ar[i] * y[lead + t - 1 - i]
+            y[lead + t] = acc
+    return out

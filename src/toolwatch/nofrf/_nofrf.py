@@ -377,7 +377,6 @@ class NofrfPlan:
             self.energy.append(rel[idx])
             self.band_of.append(band)
         self.freqs = [freqs[i] for i in self.index]
-        self._u_products: dict[tuple[int, ...], np.ndarray] = {}
         logger.debug("NOFRF plan: %s, %d orders, bands %s, fs %g Hz", excitation, self.max_order,
                      self.bands, fs)
 
@@ -402,12 +401,13 @@ class NofrfPlan:
                 f"the model runs at {model.fs:g} Hz but the excitation is sampled at {ex.fs:g} "
                 "Hz; build the excitation at the model rate, e.g. Excitation.paper(model.fs)"
             )
-        all_orders = gale_orders(model, self.u, self.check_order, self._u_products)
+        all_orders = gale_orders(model, self.u, self.check_order)
         y_orders = all_orders[:self.max_order]
+        spectra = fft.rfft(np.stack(y_orders), axis=-1)  # one call for the N orders
         results = []
         for n, y_n in enumerate(y_orders, start=1):
             idx = self.index[n - 1]
-            y_spec = fft.rfft(y_n)[idx]
+            y_spec = spectra[n - 1, idx]
             results.append(NofrfOrder(
                 order=n, freqs=self.freqs[n - 1], G=y_spec / self.u_spectra[n - 1], y_n=y_n,
                 band=self.band_of[n - 1], energy=self.energy[n - 1], threshold=self.threshold,
