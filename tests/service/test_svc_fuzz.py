@@ -14,10 +14,13 @@ import json
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from sqlalchemy import func, select
 
 from toolwatch.io._fuzz import FS, corpus, mutate, seeds
 from toolwatch.service import ServiceConfig, Storage, UploadLimits, create_app, issue_token
+from toolwatch.service._settings import monitor_keywords
 from toolwatch.service._storage import segments
 
 SETTINGS = {"extractor": {"kind": "signal_stats", "channel": "output"},
@@ -106,3 +109,41 @@ def test_fuzzed_settings_and_feature_posts_never_get_a_500(client):
                           "features": [1.0, 2.0, 3.0, 4.0]})
     assert r.status_code == 200, r.text
     assert accepted < 150  # the mutations do damage (most settings are refused)
+
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-2**70, 2**70)
+    | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=20),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=12), inner,
+                                                                max_size=4),
+    max_leaves=20)
+_KEYS = st.sampled_from(["extractor", "monitor", "teach_in_segments", "teach_in_seconds",
+                         "channels", "wear", "window", "kind", "channel", "arl"])
+
+
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory: pytest.TempPathFactory):
+    url = f"sqlite:///{tmp_path_factory.mktemp('fz') / 'toolwatch.db'}"
+    storage = Storage(url)
+    token = issue_token(storage, "M1")
+    with TestClient(create_app(ServiceConfig(database=url))) as c:
+        c.headers["Authorization"] = f"Bearer {token}"
+        yield c
+    storage.dispose()
+
+
+@settings(max_examples=200, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(body=st.dictionaries(_KEYS, _JSON, max_size=5) | _JSON | st.fixed_dictionaries(
+    {"extractor": st.just(SETTINGS["extractor"]),
+     "monitor": st.dictionaries(st.sampled_from(monitor_keywords()), _JSON, max_size=4)},
+    optional={"teach_in_segments": _JSON, "teach_in_seconds": _JSON}),
+       route=st.sampled_from(["operations", "features", "wear"]))
+def test_random_json_bodies_never_get_a_500(shared, body, route):
+    path = {"operations": "/api/v1/machines/M1/operations/h",
+            "features": "/api/v1/machines/M1/features",
+            "wear": "/api/v1/machines/M1/tools/T1/wear"}[route]
+    text = json.dumps(body, allow_nan=True)  # NaN/Infinity literals as a client may send
+    method = shared.put if route == "operations" else shared.post
+    r = method(path, content=text, headers={"content-type": "application/json"})
+    _check_answer(r, f"{route} {text[:120]}")
