@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 from contextlib import asynccontextmanager
 
@@ -69,3 +70,22 @@ def test_bad_cnc_settings_are_one_line(engine):
     twice = [CncSettings("opc.tcp://a:4840", "M1", "ns=2;s=T")] * 2
     with pytest.raises(ToolwatchError, match="one CNC per machine"):
         OpcUaService(engine, None, twice)
+
+
+def test_posts_without_a_tool_take_the_cncs(engine):
+    service = OpcUaService(engine, None, [CncSettings("opc.tcp://127.0.0.1:1/", "M1",
+                                                      "ns=2;s=T")])
+    assert service.resolve("M1", "T9", "op") == ("T9", "op")  # as posted
+    assert service.resolve("M1", "T9", None) == ("T9", "default")
+    with pytest.raises(ToolwatchError, match="its CNC reports no active tool .connection "
+                                             "stopped."):
+        service.resolve("M1", None, None)
+    with pytest.raises(ToolwatchError, match="no CNC is followed for it"):
+        service.resolve("M2", None, "op")
+    client = service.clients[0]
+    client._values = {"tool": 7, "program": "O1"}
+    client._pending = asyncio.Queue()
+    client._observe()  # what a read of the CNC does
+    assert service.resolve("M1", None, None) == ("7", "O1")
+    assert service.resolve("M1", None, "finish") == ("7", "finish")
+    assert service.resolve("M1", "7", None) == ("7", "O1")

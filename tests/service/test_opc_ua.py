@@ -78,8 +78,6 @@ def test_cnc_tool_change_starts_a_life_and_the_state_is_published(engine):
         cnc_port, tw_port = free_port(), free_port()
         cnc, tool_var, _ = await cnc_server(cnc_port)
         tw = OpcUaServer(engine, f"opc.tcp://127.0.0.1:{tw_port}/toolwatch/")
-        engine.listeners.append(tw)
-        await tw.start()
         client = CncClient(engine, f"opc.tcp://127.0.0.1:{cnc_port}/cnc/", "M1",
                            tool_node="ns=2;s=Channel1.ActiveTool",
                            program_node="ns=2;s=Channel1.ActiveProgram",
@@ -92,12 +90,16 @@ def test_cnc_tool_change_starts_a_life_and_the_state_is_published(engine):
             assert client.status()["state"] == "connected"
             assert (client.context.operation, client.context.program) == ("op", "O1000")
 
-            def post(n: int, rows: Any, prefix: str) -> list[Any]:
+            def post(rows: Any, prefix: str, start: int = 0) -> list[Any]:
                 ctx = client.context  # filed under the tool and operation the CNC reports
                 return [engine.score_features("M1", ctx.tool, ctx.operation, f"{prefix}-{i}",
                                               x, features_digest(x), at=float(i))
-                        for i, x in enumerate(rows[:n])]
+                        for i, x in enumerate(rows, start)]
 
+            # the server starts on a database with a taught-in tool: it publishes its state
+            early = await asyncio.to_thread(post, X[:N_TRAIN + 3], "T1")
+            engine.listeners.append(tw)
+            await tw.start()
             await reader.connect()
             ns = await reader.get_namespace_index(NAMESPACE_URI)
 
@@ -115,11 +117,11 @@ def test_cnc_tool_change_starts_a_life_and_the_state_is_published(engine):
             sub = await reader.create_subscription(50, events)
             await sub.subscribe_events(messages, alert_type)
 
-            await tw.flush()
-            cnc_state = await reader.nodes.objects.get_child(
-                [f"{ns}:Machines", f"{ns}:M1", f"{ns}:CncConnection", f"{ns}:State"])
-            assert await cnc_state.read_value() == "connected"
-            results = await asyncio.to_thread(post, len(X), X, "T1")
+            assert await read("T1", "Seq") == N_TRAIN + 3
+            assert math.isclose(await read("T1", "Statistic"), early[-1].statistic)
+            assert await read("T1", "State") == engine.tool_states("M1")[0]["state"]
+            assert await read("T1", "State") in ("ok", "warning")
+            results = early + await asyncio.to_thread(post, X[N_TRAIN + 3:], "T1", N_TRAIN + 3)
             await tw.flush()
             onset = next(r for r in results if r.alarm)
             last = results[-1]
@@ -145,7 +147,13 @@ def test_cnc_tool_change_starts_a_life_and_the_state_is_published(engine):
             await tool_var.write_value(ua.Variant(2, ua.VariantType.UInt32))
             await until(lambda: client.status()["tool_changes"] == 1, what="change to T2")
             assert client.context.tool == "T2"
-            t2 = await asyncio.to_thread(post, 3, X, "T2")
+            await tw.flush()
+            cnc_path = [f"{ns}:Machines", f"{ns}:M1", f"{ns}:CncConnection"]
+            state_node = await reader.nodes.objects.get_child([*cnc_path, f"{ns}:State"])
+            tool_node = await reader.nodes.objects.get_child([*cnc_path, f"{ns}:Tool"])
+            assert (await state_node.read_value(), await tool_node.read_value()) == \
+                ("connected", "T2")
+            t2 = await asyncio.to_thread(post, X[:3], "T2")
             assert {r.phase for r in t2} == {"learning"}
             # the operator acknowledges: still above the limit, so "acknowledged"
             alarm_id = engine.alarm_list("M1")[0]["id"]
@@ -163,7 +171,7 @@ def test_cnc_tool_change_starts_a_life_and_the_state_is_published(engine):
             assert await read("T1", "LastAlarm", "Life") == first_life  # kept for the record
             await until(lambda: len(events.got) >= 2, what="the alarm's end")
             assert getattr(events.got[1], "ActiveState/Id") is False
-            again = await asyncio.to_thread(post, 1, X, "T1-new")
+            again = await asyncio.to_thread(post, X[:1], "T1-new")
             await tw.flush()
             assert again[0].phase == "learning" and again[0].life == new_life
             assert await read("T1", "Seq") == 1

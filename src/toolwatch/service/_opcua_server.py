@@ -186,7 +186,12 @@ class OpcUaServer:
         self._loop = None
 
     def __call__(self, event: dict[str, Any]) -> None:
-        """Take one engine event (from any thread); it is applied on the server's loop."""
+        """Take one engine event (from any thread); it is applied on the server's loop.
+
+        Events taken while :meth:`start` reads the engine's state are applied after it
+        (a segment older than the one read is skipped), so appending the server to
+        ``engine.listeners`` before :meth:`start` loses nothing.
+        """
         loop, q = self._loop, self._queue
         if loop is None or q is None or event.get("type") not in (
                 "segment", "alarm", "wear_alarm", "life", "ack", "cnc"):
@@ -275,8 +280,11 @@ class OpcUaServer:
         machine, tool = str(event["machine"]), str(event["tool"])
         entry = await self._tool(machine, tool)
         if kind == "segment":
-            entry.values.update(_life_values(tool, event["operation"], int(event["life"]),
-                                             event["phase"]))
+            life, seq = int(event["life"]), int(event["seq"])
+            if (life, seq) < (entry.values["Life"], entry.values["Seq"]):
+                return  # older than what is published (an event queued during start)
+            _enter_life(entry, life)
+            entry.values.update(_life_values(tool, event["operation"], life, event["phase"]))
             entry.values.update(_point_values(event))
         elif kind in ("alarm", "wear_alarm"):
             entry.last_alarm.update(_alarm_values(event))
@@ -284,11 +292,9 @@ class OpcUaServer:
         elif kind == "life":
             life, phase = int(event["life"]), str(event["phase"])
             if life >= entry.values["Life"]:  # not an older life of the tool
+                _enter_life(entry, life)
                 entry.values.update(_life_values(tool, event.get("operation")
                                                  or entry.values["Operation"], life, phase))
-                if phase != "monitoring":
-                    entry.values.update(Statistic=math.nan, Limit=math.nan, Run=0,
-                                        Above=False, Alarm=False)
             await self._message(machine, tool, f"LIFE_{phase.upper()}",
                                 f"tool {tool} on {machine}: life {life} {phase}")
         elif kind == "ack":
@@ -318,6 +324,7 @@ class OpcUaServer:
                 entry = await self._tool(machine, str(status["tool"]))
                 before = entry.values["State"]
                 if int(status["life"]) >= entry.values["Life"]:
+                    _enter_life(entry, int(status["life"]))
                     entry.values.update(_state_values(status))
                 if before in ("alarm", "acknowledged") and \
                         entry.values["State"] not in ("alarm", "acknowledged"):
@@ -430,6 +437,13 @@ class OpcUaServer:
         from asyncua import ua
 
         return ua.NodeId(ua.String("/".join(path)), ua.Int16(self.ns))
+
+
+def _enter_life(entry: _Tool, life: int) -> None:
+    """A newer life of the tool: no chart point yet (its last alarm stays)."""
+    if life > entry.values["Life"]:
+        entry.values.update(Life=life, Statistic=math.nan, Limit=math.nan, Run=0,
+                            Above=False, Alarm=False, Seq=0, SegmentId="", LastUpdate=None)
 
 
 def _life_values(tool: str, operation: str | None, life: int, phase: str) -> dict[str, Any]:

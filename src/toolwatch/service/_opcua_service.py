@@ -87,8 +87,8 @@ class OpcUaService:
         """Start the server (listening at once) and the clients (connecting in the
         background: an unreachable CNC does not delay the service)."""
         if self.server is not None:
+            self.engine.listeners.append(self.server)  # events from now on are kept
             await self.server.start()
-            self.engine.listeners.append(self.server)
         for client in self.clients:
             await client.start()
 
@@ -105,6 +105,37 @@ class OpcUaService:
         """The server's endpoint and each CNC connection's :meth:`CncClient.status`."""
         return {"server": None if self.server is None else self.server.endpoint,
                 "cnc": [client.status() for client in self.clients]}
+
+    def resolve(self, machine: str, tool: str | None,
+                operation: str | None) -> tuple[str, str]:
+        """The tool and operation a segment is filed under: as posted, else the CNC's.
+
+        A post that names its tool (and operation) keeps them; one that leaves them out
+        gets the active tool (and operation) the CNC of ``machine`` reports.
+
+        Raises
+        ------
+        ToolwatchError
+            No tool posted and none known from a CNC (no CNC configured for the
+            machine, or it has not reported a tool yet: disconnected, empty spindle).
+        """
+        ctx = self.context(machine)
+        if tool is None:
+            if ctx is None or ctx.tool is None:
+                why = "no CNC is followed for it (serve --cnc-opcua)" if ctx is None else \
+                    f"its CNC reports no active tool (connection {self._state(machine)})"
+                raise ToolwatchError(f"the post names no tool and {why}; add ?tool=... for "
+                                     f"machine {machine!r}")
+            tool = ctx.tool
+            if operation is None:
+                operation = ctx.operation
+        if operation is None:
+            operation = ctx.operation if ctx is not None and ctx.tool == tool and \
+                ctx.operation else "default"
+        return tool, operation
+
+    def _state(self, machine: str) -> str:
+        return next(c.state for c in self.clients if c.machine == machine)
 
     def context(self, machine: str) -> Any:
         """The active tool and operation the CNC of ``machine`` reports, or None."""
