@@ -282,11 +282,15 @@ def extract(
             err_console.print(f"failed: {line}", highlight=False, soft_wrap=True)
         for line in summary.warnings:
             err_console.print(f"warning: {line}", highlight=False, soft_wrap=True)
-    _exit_on_failures(summary, max_failed)
+    _exit_on_failures(summary, max_failed, reasons_shown=not as_json)
 
 
-def _exit_on_failures(summary: Any, max_failed: float) -> None:
-    """Exit 1 with one line when every segment failed, or more than ``max_failed``."""
+def _exit_on_failures(summary: Any, max_failed: float, reasons_shown: bool) -> None:
+    """Exit 1 with one line when every segment failed, or more than ``max_failed``.
+
+    The exit code reaches the shell through ``main`` returning what the command returns
+    (click's ``standalone_mode=False`` hands back a ``typer.Exit`` code).
+    """
     if not (summary.all_failed or summary.failed_fraction > max_failed):
         return
     if summary.all_failed:
@@ -296,7 +300,8 @@ def _exit_on_failures(summary: Any, max_failed: float) -> None:
         what = (f"{summary.failed_fraction:.0%} of the {summary.n_segments} segments "
                 f"failed, more than --max-failed {max_failed:g}")
     reasons = summary.failure_lines()
-    reason = f"; {reasons[0]}" if reasons else ""
+    reason = ("; the reasons are above" if reasons_shown else
+              f"; {reasons[0]}" if reasons else "")
     err_console.print(f"error: {what}{reason}", highlight=False, soft_wrap=True)
     raise typer.Exit(1)
 

@@ -13,6 +13,9 @@ from toolwatch._errors import ToolwatchError
 
 __all__ = ["ExtractionSummary", "warning_summary"]
 
+#: A number in a failure reason (grouping ignores them).
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
+
 
 @dataclass
 class ExtractionSummary:
@@ -65,17 +68,21 @@ class ExtractionSummary:
     def failure_lines(self) -> list[str]:
         """One line per distinct failure reason: count, reason, first file and segment.
 
-        E.g. ``"322 of 322 segments: the input has no energy in the band ... (first:
-        r1.tdms segment 0)"``; reasons in order of first appearance.
+        Reasons that differ only in their numbers (the snapshot, its time) count as one;
+        the line shows the first one's text. E.g. ``"322 of 322 segments: the input has no
+        energy in the band ... (first: r1.tdms segment 0)"``; reasons in order of first
+        appearance.
         """
         groups: dict[tuple[bool, str], list[dict[str, Any]]] = {}
         for failure in self.failures:
-            key = (failure["segment"] is None, str(failure["error"]))
+            # reasons that differ only in their numbers (snapshot, time, count) are one
+            key = (failure["segment"] is None, _NUMBER.sub("#", str(failure["error"])))
             groups.setdefault(key, []).append(failure)
         n_rows = sum(f["segment"] is not None for f in self.failures) + self.n_ok
         lines = []
-        for (whole_file, reason), rows in groups.items():
+        for (whole_file, _), rows in groups.items():
             first = rows[0]
+            reason = str(first["error"])
             name = Path(str(first["file"])).name
             if whole_file:
                 many = len(rows) > 1
