@@ -23,7 +23,6 @@ from functools import lru_cache
 from typing import Any, Literal
 
 import numpy as np
-from scipy import signal
 
 from toolwatch._checks import check_signal_pair
 from toolwatch._errors import DataError
@@ -256,6 +255,8 @@ class Preprocessor:
                                   "factor": q, "stages": [q], "ftype": "fir"}
         if lines is not None:
             u, y = _remove_line(u, lines[0]), _remove_line(y, lines[1])
+        from scipy import signal  # only here: importing scipy.signal costs ~1 s of start-up
+
         if math.isclose(ratio, q, rel_tol=1e-9):
             stages = _iir_stages(q)
             try:
@@ -296,6 +297,8 @@ class Preprocessor:
             btype, wn = "lowpass", high
         else:
             btype, wn = "highpass", float(low)  # type: ignore[arg-type]
+        from scipy import signal  # only here: importing scipy.signal costs ~1 s of start-up
+
         sos = signal.butter(self.band_order, wn, btype=btype, fs=fs, output="sos")
         try:
             u = signal.sosfiltfilt(sos, u)
@@ -349,10 +352,26 @@ def _fir_polyphase(q: int) -> np.ndarray:
     Hamming-windowed sinc of ``20 q + 1`` taps with cut-off at the new Nyquist frequency,
     zero-padded to ``21 q`` taps. Designed once per factor.
     """
-    h = signal.firwin(20 * q + 1, 1.0 / q, window="hamming")
+    h = _firwin_lowpass(20 * q + 1, 1.0 / q)
     taps = np.zeros(21 * q)
     taps[: h.size] = h
     return np.ascontiguousarray(taps.reshape(21, q).T)
+
+
+def _firwin_lowpass(numtaps: int, cutoff: float) -> np.ndarray:
+    """``scipy.signal.firwin(numtaps, cutoff, window="hamming")``, in NumPy.
+
+    The windowed-sinc low-pass: ``h[m] = c sinc(c (m - α))`` times the symmetric Hamming
+    window, ``α = (numtaps - 1) / 2``, ``c`` the cut-off relative to the Nyquist frequency,
+    scaled to unit gain at 0 Hz. Written out so that the default pre-processing does not
+    import ``scipy.signal`` (about 1 s of start-up per process); bit for bit SciPy's
+    (``tests/test_perf_preprocess.py``).
+    """
+    m = np.arange(numtaps) - 0.5 * (numtaps - 1)
+    h = cutoff * np.sinc(cutoff * m)
+    fac = np.linspace(-np.pi, np.pi, numtaps)
+    h *= 0.54 + (1.0 - 0.54) * np.cos(fac)  # scipy.signal.windows.hamming(numtaps)
+    return np.asarray(h / np.sum(h))
 
 
 @lru_cache(maxsize=8)
