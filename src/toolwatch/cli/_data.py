@@ -272,8 +272,11 @@ def extract(
         raise FileFormatError(f"none of the {len(recordings)} recording(s) could be read "
                               f"({unread[0]['error']})")
     if as_json:
-        emit_json(summary.to_dict())
+        emit_json({**summary.to_dict(), "config": cfg.to_dict(),
+                   "model_rate": getattr(getattr(extractor, "preprocess", None),
+                                         "target_fs", None)})
     else:
+        console.print(_describe(extractor, cfg), highlight=False, soft_wrap=True)
         console.print(f"{summary.output}: {summary.n_segments} rows, {summary.n_extracted} "
                       f"extracted, {summary.n_skipped} already done, {summary.n_failed} "
                       f"failed ({summary.segments_per_second:.1f} segments/s)",
@@ -283,6 +286,17 @@ def extract(
         for line in summary.warnings:
             err_console.print(f"warning: {line}", highlight=False, soft_wrap=True)
     _exit_on_failures(summary, max_failed, reasons_shown=not as_json)
+
+
+def _describe(extractor: Any, cfg: Any) -> str:
+    """One line saying which features were computed, at which model rate."""
+    cut = f"{cfg.length:g} s every {cfg.every:g} s"
+    if cfg.features == "stats":
+        return f"features: 8 signal statistics of the {cfg.stats_channel}, snapshots {cut}"
+    orders = "1" if cfg.orders == 1 else f"1-{cfg.orders}"
+    return (f"features: NOFRF orders {orders} on {cfg.band[0]:g}-{cfg.band[1]:g} Hz "
+            f"({len(extractor.names)} values), model rate "
+            f"{extractor.preprocess.target_fs:g} Hz, snapshots {cut}")
 
 
 def _exit_on_failures(summary: Any, max_failed: float, reasons_shown: bool) -> None:

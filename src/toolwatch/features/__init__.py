@@ -17,10 +17,12 @@ write_features        -- Parquet table: one row per segment, metadata then featu
 read_features         -- (meta, X, names), optionally the extractor config
 read_features_config  -- the table's stored names, extractor config and version
 META_COLUMNS          -- the metadata columns of every table
+check_query           -- refuse a row condition on an empty or unknown column, naming it
 """
 
 from toolwatch.features._base import FeatureExtractor, from_config
 from toolwatch.features._nofrf import INFO_COLUMNS, NofrfExtractor
+from toolwatch.features._query import check_query, check_query_columns
 from toolwatch.features._stats import STAT_NAMES, SignalStatsExtractor, signal_statistics
 from toolwatch.features._structure import select_structure
 from toolwatch.features._table import (
@@ -34,4 +36,5 @@ from toolwatch.features._units import band_level, channel_scale
 __all__ = ["STAT_NAMES", "FeatureExtractor", "SignalStatsExtractor", "signal_statistics"]
 __all__ += ["INFO_COLUMNS", "NofrfExtractor", "band_level", "channel_scale", "from_config",
             "select_structure"]
+__all__ += ["check_query", "check_query_columns"]
 __all__ += ["META_COLUMNS", "read_features", "read_features_config", "write_features"]
