@@ -325,6 +325,7 @@ function connect() {
   source.addEventListener("alarm", () => { loadAlarms(); scheduleTiles(); });
   source.addEventListener("wear_alarm", () => { loadAlarms(); scheduleTiles(); });
   source.addEventListener("life", () => { scheduleTiles(); refresh(); });
+  source.addEventListener("ack", () => { loadAlarms(); scheduleTiles(); refresh(); });
   source.addEventListener("wear", (e) => {
     const ev = JSON.parse(e.data);
     if (ev.machine === state.machine && ev.tool === state.tool) refresh();
@@ -358,7 +359,9 @@ function init() {
   document.getElementById("export-parquet").onclick = () => download("history", "parquet");
   document.getElementById("export-alarms").onclick = () => download("alarms", "csv");
   window.addEventListener("resize", () => Charts.resize());
-  // acknowledgements made elsewhere are not in the event stream: reload every 15 s
+  // acknowledgements made through another replica may not reach this page's event
+  // stream (the stream relays the database's new segments, alarms and lives): reload
+  // tiles and alarms every 15 s
   setInterval(() => { loadTiles().catch(() => {}); loadAlarms().catch(() => {}); }, 15000);
   loadTiles().then(loadAlarms).catch((e) => {
     document.getElementById("status").textContent = "could not load: " + e.message;
