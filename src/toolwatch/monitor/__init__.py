@@ -14,6 +14,9 @@ Contributions       -- per-feature shares of the statistic
 CalibrationWarning  -- the training set is too small for the nominal tail
 TrainingDriftWarning -- the training rounds drift (not in control)
 RECOMMENDED_CHART   -- Monitor parameters of the recommended chart (between-round covariance)
+SKLEARN_CHECK_DECISIONS -- scikit-learn checks Monitor() does not pass, each with its reason
+SKLEARN_STREAM_CHECKS   -- those of them that no parameters change (stream order, score)
+MonitorNotFittedError   -- an untrained monitor used: toolwatch's and scikit-learn's error
 save_monitor        -- write a trained monitor (with extractor / wear-estimate slots)
 load_monitor        -- read one back, no training data needed
 
@@ -102,11 +105,13 @@ from toolwatch.monitor._results import (
     CalibrationWarning,
     ChartResult,
     Contributions,
+    MonitorNotFittedError,
     PointResult,
     TrainingDriftWarning,
 )
 from toolwatch.monitor._rounds import RoundCovariance, round_covariance
 from toolwatch.monitor._rules import alarm_index, run_counts
+from toolwatch.monitor._sklearn import SKLEARN_CHECK_DECISIONS, SKLEARN_STREAM_CHECKS
 from toolwatch.monitor._trend import mann_kendall, training_check
 from toolwatch.monitor._wear import WearEstimator, WearPoint, WearResult
 from toolwatch.monitor._wear_core import UnboundedIntervalWarning
@@ -115,12 +120,15 @@ from toolwatch.monitor._wear_plot import plot_wear
 
 __all__ = [
     "RECOMMENDED_CHART",
+    "SKLEARN_CHECK_DECISIONS",
+    "SKLEARN_STREAM_CHECKS",
     "ArlEstimate",
     "CalibrationWarning",
     "ChartResult",
     "Contributions",
     "LifeOutResult",
     "Monitor",
+    "MonitorNotFittedError",
     "PcaModel",
     "PointResult",
     "RoundCovariance",

@@ -1,7 +1,8 @@
 """The trained monitor: standardise -> PCA -> chart -> limit -> run rule, in one estimator.
 
 The result types live in ``_results``, the limit and its calibration report in
-``_calibration``, the file format in ``_persist``.
+``_calibration``, the file format in ``_persist``, the reported-ARL properties in
+``_reported``, the scikit-learn outlier-detector methods in ``_sklearn``.
 """
 
 from __future__ import annotations
@@ -13,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sklearn.base import BaseEstimator
+from sklearn.base import BaseEstimator, OutlierMixin
 
-from toolwatch._errors import DataError, NotFittedError
+from toolwatch._errors import DataError
 from toolwatch.monitor._arl import ArlEstimate, arl_simulate
 from toolwatch.monitor._calibration import (
     arl_kwargs,
@@ -37,10 +38,12 @@ from toolwatch.monitor._persist import (
     read_monitor_file,
     save_monitor,
 )
+from toolwatch.monitor._reported import ReportedArlMixin
 from toolwatch.monitor._results import (
     CalibrationWarning,
     ChartResult,
     Contributions,
+    MonitorNotFittedError,
     PointResult,
     TrainingDriftWarning,
     check_matrix,
@@ -48,6 +51,7 @@ from toolwatch.monitor._results import (
 )
 from toolwatch.monitor._rounds import rounds_reference
 from toolwatch.monitor._rules import check_rule, run_counts
+from toolwatch.monitor._sklearn import SklearnOutlierMixin
 from toolwatch.monitor._trend import block_ids, round_ids
 
 logger = logging.getLogger(__name__)
@@ -55,7 +59,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["CalibrationWarning", "ChartResult", "Contributions", "Monitor", "PointResult",
            "RECOMMENDED_CHART", "TrainingDriftWarning", "load_monitor"]
 
-class Monitor(BaseEstimator):
+class Monitor(ReportedArlMixin, SklearnOutlierMixin, OutlierMixin, BaseEstimator):
     """Tool condition monitor: standardise, PCA, control chart, limit and run rule.
 
     Parameters
@@ -132,7 +136,8 @@ class Monitor(BaseEstimator):
         In-control mean and covariance (Eq. 14) for T²; the sample mean and covariance
         for MEWMA; ``None`` for SPE.
     ucl_ : float
-        Upper control limit (``threshold_`` is the same number).
+        Upper control limit (``threshold_`` is the same number; ``offset_`` is
+        ``-ucl_``, scikit-learn's offset of ``decision_function``).
     train_statistic_ : ndarray, shape (P1,)
         The chart statistic over the training stream.
     labels_ : ndarray of bool, shape (P1,)
@@ -175,6 +180,14 @@ class Monitor(BaseEstimator):
     ``score`` always continues from the end of training and does not change the live
     stream; ``update`` advances it one sample at a time, with arithmetic identical to
     ``score`` (same numbers to the last bit), and ``reset`` rewinds it.
+
+    As a scikit-learn outlier detector (``make_pipeline(StandardScaler(), Monitor())``):
+    ``score_samples(X)`` is ``-score(X).statistic``, ``decision_function(X)`` is
+    ``ucl_ - score(X).statistic`` (negative above the limit) and ``predict(X)`` is +1 in
+    control and -1 above the limit, scikit-learn's signs; ``fit_predict(X)`` is
+    ``fit(X).predict(X)``. Fitted attributes raise ``AttributeError`` before ``fit``
+    (so ``dir`` and tab completion work), methods :class:`NotFittedError`. The
+    scikit-learn checks it does not pass, and why: ``SKLEARN_CHECK_DECISIONS``.
     """
 
     def __init__(
@@ -304,8 +317,8 @@ class Monitor(BaseEstimator):
         if n < need:
             what = "components + window" if self.chart == "t2" else "components + 2"
             raise DataError(
-                f"training has {n} samples but {what} = {need}; train on more samples or "
-                "keep fewer components"
+                f"training has {n} samples but {what} = {need} ({n} samples of {r} "
+                "feature(s)); train on more samples or keep fewer components"
             )
         self.engine_ = self._build_engine(u, names)
         self.train_statistic_, engine_state = self.engine_.exact(u, self.engine_.initial_state())
@@ -335,48 +348,6 @@ class Monitor(BaseEstimator):
         if self.arl_report_.get("warning"):
             warnings.warn(self.arl_report_["warning"], CalibrationWarning, stacklevel=2)
         return self
-
-    # ------------------------------------------------------------------ reported ARL0
-    def _conditional(self) -> dict[str, Any] | None:
-        self._check_fitted()
-        c = self.arl_report_.get("arl0_conditional")
-        return c if isinstance(c, dict) and c.get("values") else None
-
-    @property
-    def arl0_plugin_(self) -> float:
-        """Plug-in in-control ARL (samples): the chart taken as the truth."""
-        c = self._conditional()
-        if c is not None:
-            return float(c["plugin"]["arl"])
-        rep = self.arl_report_
-        for key in ("arl0_bootstrap", "arl0_simulation"):
-            if isinstance(rep.get(key), dict):
-                return float(rep[key]["arl"])
-        return float("nan")
-
-    @property
-    def arl0_distribution_(self) -> np.ndarray:
-        """Conditional ARL0 of every round-bootstrap refit (empty without the bootstrap)."""
-        c = self._conditional()
-        return np.asarray([] if c is None else c["values"], dtype=float)
-
-    @property
-    def arl0_q10_(self) -> float:
-        """10 % quantile of the conditional ARL0 distribution (NaN without it)."""
-        c = self._conditional()
-        return float("nan") if c is None else float(c["q10"])
-
-    @property
-    def arl0_median_(self) -> float:
-        """Median of the conditional ARL0 distribution (NaN without it)."""
-        c = self._conditional()
-        return float("nan") if c is None else float(c["median"])
-
-    @property
-    def threshold_(self) -> float:
-        """The upper control limit (PyOD's name for ``ucl_``)."""
-        self._check_fitted()
-        return float(self.ucl_)
 
     def _chart_input(self, X: np.ndarray) -> np.ndarray:
         if self.pca_ is None:
@@ -436,7 +407,7 @@ class Monitor(BaseEstimator):
     # ------------------------------------------------------------------ scoring
     def _check_fitted(self) -> None:
         if not hasattr(self, "ucl_"):
-            raise NotFittedError(
+            raise MonitorNotFittedError(
                 "this Monitor is not trained yet; call fit(X) or Monitor.load(path)"
             )
 
@@ -444,8 +415,9 @@ class Monitor(BaseEstimator):
         Xa = check_matrix(X)
         if Xa.shape[1] != self.n_features_in_:
             raise DataError(
-                f"X has {Xa.shape[1]} features but the monitor was trained on "
-                f"{self.n_features_in_}; extract the features with the training configuration"
+                f"X has {Xa.shape[1]} features, but Monitor is expecting "
+                f"{self.n_features_in_} features as input (those it was trained on); "
+                "extract the features with the training configuration"
             )
         return Xa
 
@@ -474,7 +446,7 @@ class Monitor(BaseEstimator):
         }
         return stat, above, counts, new_state
 
-    def score(self, X: object, times: object = None) -> ChartResult:
+    def score(self, X: object, times: object = None, *, y: object = None) -> ChartResult:
         """Chart statistic, exceedances and the alarm for samples following training.
 
         Parameters
@@ -483,6 +455,8 @@ class Monitor(BaseEstimator):
             Monitoring feature vectors in stream order.
         times : array_like, shape (n,), optional
             Their times; ``alarm_time`` is read from these.
+        y : None
+            Ignored (scikit-learn's target, accepted by name for its tools).
 
         Returns
         -------

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from sklearn.exceptions import NotFittedError as _SklearnNotFittedError
 
-from toolwatch._errors import DataError
+from toolwatch._errors import DataError, NotFittedError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 class CalibrationWarning(UserWarning):
@@ -58,7 +62,42 @@ class ChartResult:
         """Whether the rule fired anywhere in the stream."""
         return self.alarm_index is not None
 
+    def to_frame(self) -> pd.DataFrame:
+        """The stream as a pandas DataFrame, one row per sample.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Indexed by ``index`` (the position in the tool's stream), with the columns
+            ``time`` (NaN without times), ``statistic``, ``limit``, ``above``,
+            ``run_length_at`` and ``alarm`` (True from ``alarm_index`` on: the rule has
+            fired at or before the sample). ``attrs`` holds ``chart``, ``run_length``,
+            ``alarm_index`` and ``alarm_time``.
+        """
+        import pandas as pd
+
+        n = len(self.statistic)
+        alarm = np.zeros(n, dtype=bool)
+        if self.alarm_index is not None:
+            alarm[self.alarm_index:] = True
+        frame = pd.DataFrame(
+            {
+                "time": (np.full(n, np.nan) if self.times is None
+                         else np.asarray(self.times, dtype=float)),
+                "statistic": np.asarray(self.statistic, dtype=float),
+                "limit": np.full(n, float(self.limit)),
+                "above": np.asarray(self.above, dtype=bool),
+                "run_length_at": np.asarray(self.run_length_at, dtype=np.int64),
+                "alarm": alarm,
+            },
+            index=pd.Index(np.asarray(self.index, dtype=np.int64), name="index"),
+        )
+        frame.attrs.update({"chart": self.chart, "run_length": self.run_length,
+                            "alarm_index": self.alarm_index, "alarm_time": self.alarm_time})
+        return frame
+
     def to_dict(self) -> dict[str, Any]:
+        """Every field as JSON types (lists for the arrays)."""
         return {
             "chart": self.chart,
             "limit": self.limit,
@@ -115,11 +154,42 @@ class Contributions:
         return [(self.names[j], float(c[j])) for j in order]
 
 
-def check_matrix(X: object, name: str = "X") -> np.ndarray:
+class MonitorNotFittedError(NotFittedError, _SklearnNotFittedError):
+    """A method of an untrained monitor: toolwatch's NotFittedError, and scikit-learn's
+    (what ``sklearn.utils.validation.check_is_fitted`` raises), so both catch it."""
+
+
+class FeatureTypeError(DataError, TypeError):
+    """A feature matrix holding values that are not numbers (a ``TypeError`` too, as
+    NumPy's own conversion error is)."""
+
+
+def check_matrix(X: object, name: str = "X", *, two_d: bool = False) -> np.ndarray:
+    """``X`` as a finite float matrix (samples x features), or a one-line DataError.
+
+    A 1-D ``X`` is one sample unless ``two_d`` (scikit-learn's methods), where it is
+    refused with the reshape to use.
+    """
+    if hasattr(X, "tocsr") or type(X).__module__.startswith("scipy.sparse"):
+        raise DataError(f"{name} is a sparse matrix; sparse input is not supported: pass a "
+                        "dense array, e.g. X.toarray()")
     try:
-        arr = np.asarray(X, dtype=float)
-    except (TypeError, ValueError):
-        raise DataError(f"{name} must be a numeric feature matrix") from None
+        raw = np.asarray(X)
+        if np.iscomplexobj(raw):
+            raise DataError(f"Complex data not supported: {name} holds complex numbers; "
+                            "pass real features, e.g. np.abs(X)")
+        arr = np.asarray(raw, dtype=float)
+    except TypeError as exc:
+        raise FeatureTypeError(f"{name} must be a numeric feature matrix ({exc})") from None
+    except DataError:
+        raise
+    except ValueError as exc:
+        raise DataError(f"{name} must be a numeric feature matrix ({exc})") from None
+    if arr.ndim == 1 and two_d:
+        raise DataError(
+            f"{name} must be 2-D (samples x features), got a 1-D array of shape "
+            f"{arr.shape}; Reshape your data using x.reshape(1, -1) for a single sample"
+        )
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2:
@@ -127,6 +197,10 @@ def check_matrix(X: object, name: str = "X") -> np.ndarray:
             f"{name} must be 2-D (samples x features), got shape {arr.shape}; "
             "reshape a single sample with x.reshape(1, -1)"
         )
+    for axis, what in ((1, "feature"), (0, "sample")):
+        if arr.shape[axis] == 0:
+            raise DataError(f"{name} has 0 {what}(s) (shape={arr.shape}) while a minimum of "
+                            f"1 is required; pass a non-empty feature matrix")
     bad = ~np.isfinite(arr)
     if bad.any():
         r, c = (int(v[0]) for v in np.nonzero(bad))
