@@ -152,7 +152,13 @@ def test_acknowledging_bad_input_is_a_4xx(api):
     assert r.status_code == 403
     r = api.post(url, json={"reason": "worn", "by": "A"}, headers={"Authorization": ""})
     assert r.status_code == 401
+    relayed: list[dict] = []
+    hub = api.app.state.hub
+    api.app.state.hub = relayed.append  # what this replica's event stream would relay
     assert api.post(url, json={"reason": "false_alarm", "by": "B"}).status_code == 200
+    api.app.state.hub = hub
+    assert [(e["type"], e["alarm"], e["reason"], e["by"]) for e in relayed] == \
+        [("ack", alarm["id"], "false_alarm", "B")]
     r = api.post(url, json={"reason": "worn", "by": "C"})
     assert r.status_code == 409 and "acknowledged already by 'B'" in r.json()["detail"]
     # a tool change for an unknown machine; export of an unknown tool or format

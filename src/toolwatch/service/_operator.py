@@ -67,8 +67,14 @@ def operator_router() -> APIRouter:
                     body: AckPost) -> dict[str, Any]:
         """Acknowledge an alarm onset with who, a reason and a note; stored and shown.
         ``false_alarm`` counts in the alarm record (observed ARL0)."""
-        return _engine(request).acknowledge(machine, alarm_id, body.reason, body.by,
-                                            body.note, body.kind)
+        ack = _engine(request).acknowledge(machine, alarm_id, body.reason, body.by,
+                                           body.note, body.kind)
+        # this replica's event-stream viewers see it at once (the stream's database poll
+        # relays segments, alarms and lives, not acknowledgements)
+        hub = getattr(request.app.state, "hub", None)
+        if hub is not None:
+            hub({"type": "ack", **ack})
+        return ack
 
     @router.get(f"{API}/machines/{{machine}}/alarm-record")
     def alarm_record(request: Request, machine: str,
