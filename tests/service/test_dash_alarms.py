@@ -141,6 +141,10 @@ def test_acknowledging_bad_input_is_a_4xx(api):
         (f"/api/v1/machines/M1/alarms/{alarm['id']}/ack",
          {"reason": "worn", "by": "A", "kind": "wear"}, 404, "has no wear alarm"),
         ("/api/v1/machines/M1/alarms/abc/ack", {"reason": "worn", "by": "A"}, 422, "alarm_id"),
+        (f"/api/v1/machines/M1/alarms/{2**70}/ack", {"reason": "worn", "by": "A"}, 404,
+         "there is no chart alarm"),
+        ("/api/v1/machines/M1/alarms/-1/ack", {"reason": "worn", "by": "A"}, 404,
+         "there is no chart alarm"),
     ]
     admin = {"Authorization": f"Bearer {api.app_state['admin']}"}
     for path, body, status, detail in cases:
@@ -168,6 +172,10 @@ def test_acknowledging_bad_input_is_a_4xx(api):
     assert api.get("/api/v1/machines/M1/tools/T1/export",
                    params={"format": "xlsx"}).status_code == 422
     assert api.get("/api/v1/machines/NOPE/alarm-record").status_code == 404
+    for life in (2**70, 0):
+        for path in ("export", "alarm-log", "history"):
+            r = api.get(f"/api/v1/machines/M1/tools/T1/{path}", params={"life": life})
+            assert r.status_code == 404 and "there is no life" in r.json()["detail"], r.text
 
 
 def test_false_alarms_count_in_the_alarm_record(api):

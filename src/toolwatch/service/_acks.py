@@ -44,7 +44,7 @@ from scipy.stats import chi2
 from sqlalchemy import Connection, and_, func, insert, select
 
 from toolwatch._errors import ToolwatchError
-from toolwatch.service._queries import EngineQueries, feature_set
+from toolwatch.service._queries import EngineQueries, feature_set, row_id
 from toolwatch.service._results import Conflict, NotFound
 from toolwatch.service._storage import (
     alarm_acks,
@@ -171,6 +171,7 @@ class AlarmHandling(EngineQueries):
         if not math.isfinite(when):
             raise ToolwatchError(f"time must be a finite number of seconds, got {at}")
         table = alarms if kind == "chart" else wear_alarms
+        row_id(alarm_id, f"{kind} alarm")
         with self.storage.write(machine) as (conn, machine_id):
             mid = self._known(machine, machine_id)
             row = conn.execute(select(table.c.id, table.c.life_id, lives.c.tool,

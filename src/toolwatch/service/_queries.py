@@ -40,6 +40,17 @@ _OVERVIEW_KEYS = ("id", "tool", "operation", "phase", "active", "n_segments", "s
                   "retired_at")
 
 
+#: The largest row id (the columns are 32-bit integers on PostgreSQL).
+MAX_ID = 2**31 - 1
+
+
+def row_id(value: int, what: str) -> int:
+    """A row id from a request, refused (404) when no row can have it."""
+    if not 1 <= value <= MAX_ID:
+        raise NotFound(f"there is no {what} {value}; ids are 1 to {MAX_ID}")
+    return value
+
+
 def _ack_columns() -> list[Any]:
     return [alarm_acks.c.reason.label("ack_reason"), alarm_acks.c.operator.label("ack_by"),
             alarm_acks.c.time.label("ack_time"), alarm_acks.c.note.label("ack_note")]
@@ -123,7 +134,7 @@ class EngineQueries:
                 cols.append(segments.c.features)
             seg_rows = conn.execute(select(*cols, *wear_columns()).outerjoin(
                 wear_estimates, wear_estimates.c.segment_row == segments.c.id).where(
-                segments.c.life_id == row.id, segments.c.seq > after_seq,
+                segments.c.life_id == row.id, segments.c.seq > min(after_seq, MAX_ID),
             ).order_by(segments.c.seq).limit(limit)).all()
             wear_rows = conn.execute(select(wear.c.time, wear.c.vb_um).where(
                 wear.c.machine_id == mid, wear.c.tool == tool).order_by(wear.c.time)).all()
@@ -161,7 +172,7 @@ class EngineQueries:
         if operation is not None:
             query = query.where(lives.c.operation == operation)
         if life is not None:
-            query = query.where(lives.c.id == life)
+            query = query.where(lives.c.id == row_id(life, "life"))
         row = conn.execute(query.order_by(lives.c.id.desc()).limit(1)).first()
         if row is None:
             what = f"life {life} of tool {tool!r}" if life is not None else f"tool {tool!r}"
