@@ -309,3 +309,17 @@ def test_oversized_bodies_are_413_declared_or_chunked(api):
                 headers={"content-type": "application/json"})
     _one_error(r, 413, "exceeds the limit")
     assert _rows(api, segments) == 0
+
+
+@pytest.mark.parametrize("fs", ["1e300", "0", "-5", "nan", "inf"])
+def test_an_impossible_sampling_rate_is_422(api, fs):
+    """fs = 1e300 made the NOFRF extractor's decimation ask for an impossible filter (500)."""
+    r = api.put("/api/v1/machines/M1/operations/nofrf",
+                json={"extractor": {"kind": "nofrf"}, "teach_in_segments": 5})
+    assert r.status_code == 200, r.text
+    r = api.post("/api/v1/machines/M1/segments", content=npy_bytes(segment(
+        np.random.default_rng(2), n=4096)), params={"tool": "T1", "operation": "nofrf",
+                                                    "segment_id": f"fs{fs}", "fs": fs})
+    assert r.status_code == 422, r.text
+    assert r.headers["connection"] == "close"
+    assert "fs must be" in r.json()["detail"] or "finite" in r.json()["detail"]

@@ -41,12 +41,16 @@ class UploadLimits:
         Fewest samples per channel.
     max_features : int
         Longest accepted feature vector (posted features).
+    max_fs : float
+        Highest accepted sampling rate in Hz (default 10 MHz, far above a vibration DAQ's;
+        a rate of 1e300 Hz made the NOFRF decimation ask for an impossible filter).
     """
 
     max_bytes: int = 16 * 2**20
     max_samples: int = 2**20
     min_samples: int = 64
     max_features: int = 4096
+    max_fs: float = 1e7
 
 
 @dataclass(frozen=True)
@@ -122,8 +126,9 @@ def parse_segment(
     else:
         raise FileFormatError("the upload is neither a .npy array nor a TDMS file; send "
                               "np.save output of shape (2, n) or a .tdms file")
-    if not np.isfinite(fs) or fs <= 0:
-        raise DataError(f"fs must be a positive number of Hz, got {fs}")
+    if not np.isfinite(fs) or not 0 < fs <= limits.max_fs:
+        raise DataError(f"fs must be a positive number of Hz up to {limits.max_fs:g}, got "
+                        f"{fs}")
     u, y = check_signal_pair(u, y, ("input", "output"), min_samples=limits.min_samples)
     return SegmentData(u=u, y=y, fs=float(fs), digest=segment_digest(u, y, fs))
 
