@@ -33,6 +33,7 @@ from toolwatch.cli._common import (
     console,
     emit_json,
     err_console,
+    quiet_logger,
 )
 from toolwatch.cli._progress import stage_progress
 
@@ -141,7 +142,8 @@ def study(
         duration=duration, stats_channel=stats_channel, length=length, every=every,
         input=input_ch, output=output_ch, fs=fs)
     kind = "serial" if workers <= 1 else "processes"
-    with get_executor(kind, n_workers=max(workers, 1)) as executor, \
+    with quiet_logger("toolwatch.study"), quiet_logger("toolwatch.extract"), \
+            get_executor(kind, n_workers=max(workers, 1)) as executor, \
             stage_progress(err_console) as progress:
         result = run_study(manifest, out, train_where=train_where, feature_sets=sets,
                            config=cfg, executor=executor, progress=progress, strict=strict)
@@ -174,7 +176,8 @@ def demo(
     for folder, option in ((out, "--out"), (cache, "--cache")):
         if folder.exists() and not folder.is_dir():
             raise FileFormatError(f"{folder} is a file; give a folder for {option}")
-    with stage_progress(err_console) as progress:
+    with quiet_logger("toolwatch.study"), quiet_logger("toolwatch.extract"), \
+            stage_progress(err_console) as progress:
         result = run_demo(out, quick=quick, cache_dir=cache, tools=tools, n_workers=workers,
                           progress=progress, constant_wear_um=constant_wear,
                           freeze_wear_after=freeze_wear_after)

@@ -139,6 +139,7 @@ def extract_features(
         chosen: dict[str, dict[str, ModelStructure]] = {}
         if life:
             chosen = _structures_for(manifest, extractors, life, structures, train_where,
+                                     progress=progress,
                                      length=length, every=every, channels=channels, fs=fs)
         plain = {n: ex for n, ex in extractors.items() if n not in life}
         runs: list[tuple[list[str], dict[str, Path], dict[str, FeatureExtractor],
@@ -239,6 +240,7 @@ def _structures_for(
     manifest: pd.DataFrame, extractors: Mapping[str, FeatureExtractor], life: list[str],
     given: Mapping[str, Mapping[str, ModelStructure]] | None, train_where: str | None, *,
     length: float, every: float, channels: Sequence[str] | None, fs: float | None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, dict[str, ModelStructure]]:
     """Per life-structure feature set, each tool's structure: given, or selected now."""
     out: dict[str, dict[str, ModelStructure]] = {}
@@ -251,12 +253,17 @@ def _structures_for(
             raise DataError(f"the {name} features use structure='life': give train_where (the "
                             "training condition) so each tool's terms are selected from its "
                             "training segments, or pass the structures")
-        if missing:
-            ex = extractors[name]
-            assert isinstance(ex, NofrfExtractor)
-            have |= select_tool_structures(manifest[manifest["tool"].astype(str).isin(missing)],
+        ex = extractors[name]
+        assert isinstance(ex, NofrfExtractor)
+        stage = f"model structures ({name}, per tool)"
+        for i, tool in enumerate(missing):
+            if progress is not None:
+                progress(stage, i, len(missing))
+            have |= select_tool_structures(manifest[manifest["tool"].astype(str) == tool],
                                            ex, str(train_where), length=length, every=every,
                                            channels=channels, fs=fs)
+        if missing and progress is not None:
+            progress(stage, len(missing), len(missing))
         out[name] = have
     return out
 
