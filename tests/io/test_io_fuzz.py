@@ -167,3 +167,29 @@ def test_csv_header_fields_only_refusals(tmp_path_factory, worker, comment, name
     path.write_bytes(text.encode("utf-8", "surrogatepass"))
     outcome, detail = worker.ask(path)
     assert outcome in ("ok", "refused"), (comment, names, delimiter, outcome, detail)
+
+
+def _no_constants(constant):
+    raise AssertionError(f"{constant} in JSON output: not strict JSON")
+
+
+def test_cli_info_json_on_damaged_files(tmp_path, capsys):
+    """Was: 48 'internal error' exits, a SIGBUS and a timeout on 216 files through
+    `toolwatch info --json`. Now: exit 0 with strict JSON, or exit 2 with one line."""
+    import json
+
+    from toolwatch.cli import main
+
+    for kind in KINDS:
+        for name, body in corpus(kind, 4, seed=3):
+            path = tmp_path / name
+            path.write_bytes(body)
+            args = ["info", str(path), "--json"] + (["--fs", "1000"] if kind == "npy" else [])
+            code = main(args)
+            out, err = capsys.readouterr()
+            assert code in (0, 2), (name, code, err)
+            if code == 0:
+                json.loads(out, parse_constant=_no_constants)
+            else:
+                lines = err.strip().splitlines()
+                assert len(lines) == 1 and lines[0].startswith("error: "), (name, err)
