@@ -327,3 +327,13 @@ def test_a_database_of_the_previous_version_opens(sqlite_url, api):
     finally:
         again.dispose()
     assert tile(api)["state"] == expected_state(answers, set(), teach_in=30)
+
+
+def test_the_feature_panel_is_named_by_the_extractor():
+    from toolwatch.features import NofrfExtractor
+    from toolwatch.service._queries import feature_set
+
+    nofrf = NofrfExtractor(band=(160.0, 180.0), orders=2).to_config()
+    assert feature_set(nofrf) == "NOFRF |G_n|, orders 1-2 on n·[160, 180] Hz"
+    assert feature_set({**nofrf, "log": True}).startswith("NOFRF log10 |G_n|")
+    assert feature_set(STATS) == "signal statistics (output channel)"

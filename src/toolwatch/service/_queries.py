@@ -70,7 +70,13 @@ def feature_set(extractor: Any) -> str:
         return "features"
     kind = extractor.get("kind")
     if kind == "nofrf":
-        return "NOFRF |G_n|"
+        try:
+            ext = extractor_from(json.dumps(extractor, sort_keys=True))
+            f1, f2 = (float(v) for v in ext.band)
+            what = "log10 |G_n|" if ext.log else "|G_n|"
+            return f"NOFRF {what}, orders 1-{int(ext.orders)} on n·[{f1:g}, {f2:g}] Hz"
+        except (ToolwatchError, TypeError, ValueError, AttributeError):
+            return "NOFRF |G_n|"
     if kind == "signal_stats":
         return f"signal statistics ({extractor.get('channel', 'output')} channel)"
     return str(kind)

@@ -160,7 +160,8 @@ const Charts = (() => {
     return true;
   }
 
-  // The last segments' feature vectors, |value| on a log axis, one line per segment.
+  // The last segments' feature vectors, one line per segment: on a log axis when every
+  // value is positive (NOFRF magnitudes), else on a linear one (signed statistics).
   function features(el, f) {
     const rows = f.segments.map((s) => s.features);
     const store = {};
@@ -171,6 +172,8 @@ const Charts = (() => {
       return;
     }
     const n = Math.max(...rows.map((r) => r.length));
+    const log = rows.every((r) => r.every((v) => v > 0));
+    el.dataset.scale = log ? "log" : "linear";
     const x = Array.from({ length: n }, (_, j) => j);
     const names = f.names && f.names.length === n && n <= 16 ? f.names : null;
     const series = [{ label: "feature" }];
@@ -178,13 +181,13 @@ const Charts = (() => {
     rows.forEach((r, i) => {
       const shade = Math.round(200 - 150 * (i + 1) / rows.length);
       series.push({ label: "seg " + f.segments[i].seq, stroke: "rgb(" + shade + "," + shade + ",220)", width: 1.2 });
-      data.push(x.map((j) => positive(Math.abs(r[j]))));
+      data.push(x.map((j) => (r[j] === undefined ? null : r[j])));
     });
     mount("features", {
       height: 220, series,
       axes: [{ label: names ? "feature" : "feature index", values: ticks(store, "x", names), grid: { stroke: "#eee" } },
-        { label: "|value| (log)", values: ticks(store, "y"), grid: { stroke: "#eee" }, size: 60 }],
-      scales: { x: { time: false }, y: { distr: 3, log: 10 } },
+        { label: log ? "value (log)" : "value", values: ticks(store, "y"), grid: { stroke: "#eee" }, size: 60 }],
+      scales: { x: { time: false }, y: log ? { distr: 3, log: 10 } : {} },
     }, data, el, store);
   }
 

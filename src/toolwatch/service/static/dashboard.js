@@ -184,9 +184,10 @@ async function refreshOnce() {
   }
   draw();
   document.getElementById("wear-figure").hidden = !Charts.wear(document.getElementById("wear"), history);
+  const panel = document.getElementById("features");
+  Charts.features(panel, features);
   document.getElementById("features-caption").textContent = "Features of the last segments: " +
-    (features.feature_set || "features") + " (|value|, log scale)";
-  Charts.features(document.getElementById("features"), features);
+    (features.feature_set || "features") + (panel.dataset.scale === "log" ? " (log scale)" : "");
 }
 
 function draw() {
