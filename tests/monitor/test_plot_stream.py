@@ -101,6 +101,15 @@ def test_alarm_is_annotated_with_file_and_time(scored):
     plt.close(ax.figure)
 
 
+def test_without_meta_times_restarting_per_file_give_way_to_the_stream(scored):
+    mon, res, _, _ = scored
+    assert np.any(np.diff(res.times) < 0)  # each file's time starts at 0 again
+    ax = plot_chart(res, train_statistic=mon.train_statistic_)
+    (line,) = [ln for ln in ax.lines if ln.get_label() == "t2 statistic"]
+    assert np.all(np.diff(np.asarray(line.get_xdata(), dtype=float)) > 0)
+    plt.close(ax.figure)
+
+
 def test_title_without_a_tool_does_not_say_tool_dash(scored):
     _, res, sel, _ = scored
     ax = plot_chart(res, meta=sel.meta.drop(columns=["tool"]))

@@ -107,8 +107,11 @@ def plot_chart(
             raise DataError(f"meta has {len(meta)} rows but the chart {len(result.statistic)} "
                             "points; pass the metadata of the scored rows")
         return _plot_stream(result, ax, train_statistic, title, log, meta, train_meta, tool)
-    x = result.index if result.times is None else result.times
-    if train_statistic is not None and result.times is None:
+    times = result.times
+    if times is not None and not np.all(np.diff(np.asarray(times, dtype=float)) > 0):
+        times = None  # times restarting per file would zig-zag: the stream position instead
+    x = result.index if times is None else times
+    if train_statistic is not None and times is None:
         n0 = int(result.index[0]) - len(train_statistic) if len(result.index) else 0
         ax.plot(np.arange(n0, n0 + len(train_statistic)), train_statistic, color="0.6", lw=1,
                 label="training")
@@ -121,7 +124,7 @@ def plot_chart(
                 label=f"alarm at {xa:g}")
     if log and np.all(result.statistic > 0):
         ax.set_yscale("log")
-    ax.set_xlabel("sample" if result.times is None else "time")
+    ax.set_xlabel("point in the tool's stream" if times is None else "time (s)")
     ax.set_ylabel("statistic")
     name = _tool_of(None, tool)
     ax.set_title(title or (f"tool {name}: {result.chart} chart" if name
