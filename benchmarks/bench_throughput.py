@@ -12,6 +12,14 @@ Bounded memory: one long recording (one hour at 51.2 kHz in the full run, 2 minu
 ``--quick``) is written block by block to TDMS as float32 and extracted with 2 process
 workers; the peak resident memory of the extracting process and of its workers is
 reported beside the size the recording would take in memory as float64.
+
+Stages: the serial route from file to feature row, CPU time per snapshot in each stage
+(one BLAS thread): reading the snapshot, pre-processing, identification (FROLS and the
+λ search), the NOFRFs (GALEs to order N + 2 and the FFT), the Volterra check, the rest of
+the extractor, and the table (rows buffered, part files written, the table merged); and
+the inter-process cost per snapshot, measured as the pickle round trip of a task and of
+its result, and as the CPU of all processes of a 1-worker pool minus the serial run's on
+the same files.
 """
 
 from __future__ import annotations
@@ -115,6 +123,113 @@ def throughput(folder: Path, quick: bool) -> dict[str, Any]:
     return out
 
 
+def _timed(patches: list[tuple[Any, str, str]], spent: dict[str, float]) -> list[Any]:
+    """Wrap ``owner.name`` to add its CPU time to ``spent[stage]``; return the originals."""
+    undo = []
+    for owner, name, stage in patches:
+        original = getattr(owner, name)
+
+        def timed(*args: Any, _f: Any = original, _s: str = stage, **kwargs: Any) -> Any:
+            c0 = time.process_time()
+            try:
+                return _f(*args, **kwargs)
+            finally:
+                spent[_s] += time.process_time() - c0
+
+        setattr(owner, name, timed)
+        undo.append((owner, name, original))
+    return undo
+
+
+def stages(folder: Path, quick: bool) -> dict[str, Any]:
+    """CPU ms per snapshot in each stage of the serial route, and the IPC cost."""
+    import pickle
+    from collections import defaultdict
+
+    import toolwatch.extract._batch as batch
+    import toolwatch.extract._worker as worker
+    import toolwatch.features._nofrf as fnofrf
+    from _procs import cpu_seconds
+    from _signals import FS, long_recording
+    from toolwatch.extract import extract_features
+    from toolwatch.extract._table import _Table
+    from toolwatch.features import NofrfExtractor
+    from toolwatch.nofrf import NofrfPlan
+    from toolwatch.parallel import ProcessExecutor, SerialExecutor
+    from toolwatch.preprocess import Preprocessor
+
+    n_files, seconds = (1, 8) if quick else (2, 30)
+    files = []
+    for i in range(n_files):
+        path = folder / f"s{i}.tdms"
+        _write_tdms(path, long_recording(seconds, seed=10 + i), FS)
+        files.append(path)
+    n = n_files * seconds
+    extract_features(files[:1], folder / "warm.parquet", NofrfExtractor(), every=4.0,
+                     executor=SerialExecutor(), overwrite=True)  # kernels, plan, imports
+    spent: dict[str, float] = defaultdict(float)
+    undo = _timed([
+        (batch, "_extract_segment", "worker_total"),
+        (worker, "_extract_one", "extractor_total"),
+        (Preprocessor, "apply", "preprocess"),
+        (fnofrf, "identify", "identify"),
+        (NofrfPlan, "evaluate", "gales_nofrf"),
+        (fnofrf, "volterra_check", "volterra_check"),
+        (_Table, "add", "table"), (_Table, "flush", "table"), (_Table, "merge", "table"),
+    ], spent)
+    try:
+        c0 = time.process_time()
+        extract_features(files, folder / "stages.parquet", NofrfExtractor(), every=1.0,
+                         executor=SerialExecutor(), overwrite=True)
+        total = time.process_time() - c0
+    finally:
+        for owner, name, original in reversed(undo):
+            setattr(owner, name, original)
+    ms = {k: 1e3 * v / n for k, v in spent.items()}
+    out = {
+        "read": ms["worker_total"] - ms["extractor_total"],
+        "preprocess": ms["preprocess"],
+        "identify": ms["identify"],
+        "gales_nofrf": ms["gales_nofrf"],
+        "volterra_check": ms["volterra_check"],
+        "extractor_other": ms["extractor_total"] - ms["preprocess"] - ms["identify"]
+        - ms["gales_nofrf"] - ms["volterra_check"],
+        "table": ms["table"],
+    }
+    out["parent_other"] = 1e3 * total / n - ms["worker_total"] - ms["table"]
+    out["total"] = 1e3 * total / n
+    # IPC: what crosses between processes per snapshot, and a 1-worker pool against serial
+    ex = NofrfExtractor()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        shared = worker._SharedExtractors({"nofrf": ex})
+        spec = worker._ReadSpec(None, None, 1.0, 1.0)
+        task = worker._Task(str(files[0]), 3, ("nofrf",), False)
+        result = worker._extract_segment(shared, spec, task)
+    pickle.dumps(shared)  # the extractors' pickle is made once per batch
+    c0 = time.process_time()
+    for _ in range(200):
+        pickle.loads(pickle.dumps(task))
+        pickle.loads(pickle.dumps(result))
+    pickled = 1e3 * (time.process_time() - c0) / 200
+    with ProcessExecutor(n_workers=1) as pool:
+        extract_features(files[:1], folder / "pw.parquet", NofrfExtractor(), every=4.0,
+                         executor=pool, overwrite=True)  # start and warm the worker
+        p0, w0 = cpu_seconds()
+        extract_features(files, folder / "pool.parquet", NofrfExtractor(), every=1.0,
+                         executor=pool, overwrite=True)
+        p1, w1 = cpu_seconds()
+    pool_ms = 1e3 * ((p1 - p0) + (w1 - w0)) / n
+    return {"snapshots": n, "cpu_ms_per_snapshot": out,
+            "ipc": {"pickle_round_trip_ms": pickled,
+                    "result_bytes": len(pickle.dumps(result)),
+                    "pool_1_worker_cpu_ms_per_snapshot": pool_ms,
+                    "pool_parent_cpu_ms_per_snapshot": 1e3 * (p1 - p0) / n,
+                    "pool_worker_cpu_ms_per_snapshot": 1e3 * (w1 - w0) / n,
+                    "pool_minus_serial_ms": pool_ms - out["total"]},
+            "load_average_1min": os.getloadavg()[0]}
+
+
 def long_run(folder: Path, quick: bool) -> dict[str, Any]:
     from _signals import FS, long_recording
     from toolwatch.parallel import ProcessExecutor
@@ -147,6 +262,7 @@ def main(quick: bool = False) -> dict[str, Any]:
         folder = Path(tmp)
         # the long run first: ru_maxrss is a high-water mark of the whole process
         result = {"cores": len(os.sched_getaffinity(0)), "long_recording": long_run(folder, quick)}
+        result["stages"] = stages(folder, quick)
         result["throughput"] = throughput(folder, quick)
     return result
 
@@ -154,4 +270,13 @@ def main(quick: bool = False) -> dict[str, Any]:
 if __name__ == "__main__":
     import json
 
-    print(json.dumps(main(quick="--quick" in sys.argv), indent=2))
+    if "--stages" in sys.argv:  # the stage breakdown alone
+        import scipy.linalg  # noqa: F401  (load SciPy's BLAS before limiting it)
+        from threadpoolctl import threadpool_limits
+
+        warnings.simplefilter("ignore")
+        threadpool_limits(limits=1)
+        with tempfile.TemporaryDirectory(prefix="toolwatch-bench-") as tmp:
+            print(json.dumps(stages(Path(tmp), "--quick" in sys.argv), indent=2))
+    else:
+        print(json.dumps(main(quick="--quick" in sys.argv), indent=2))

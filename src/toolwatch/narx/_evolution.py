@@ -109,6 +109,8 @@ def evolve_1d(
         raise ValueError(f"the population needs at least 5 members, got {size}")
     rng = _generator(int(seed))
     index = np.arange(size)
+    width = min(6, size)
+    members = np.arange(size)[:, None]
 
     def scaled(p: np.ndarray) -> np.ndarray:
         return mid + (p - 0.5) * span
@@ -124,11 +126,13 @@ def evolve_1d(
             calls += 1
             _promote(pop, energies)
         weight = rng.uniform(mutation[0], mutation[1])
-        pairs = np.empty((size, 2), dtype=np.int64)
-        for i in range(size):
+        picks = np.empty((size, width), dtype=np.int64)
+        for i in range(size):  # SciPy's _select_samples: one shuffle per member
             rng.shuffle(index)
-            pick = index[:6]
-            pairs[i] = pick[pick != i][:2]
+            picks[i] = index[:width]
+        # r0, r1: the first two of each member's six that are not the member itself
+        first = np.argsort(picks == members, axis=1, kind="stable")[:, :2]
+        pairs = np.take_along_axis(picks, first, axis=1)
         trial = pop[0] + weight * (pop[pairs[:, 0]] - pop[pairs[:, 1]])
         # SciPy's crossover fill points (all 0 for one variable) and crossover draws: with
         # one variable the mutant is always taken, but the draws move the stream

@@ -88,11 +88,15 @@ def _simulate_kernel(
 ) -> np.ndarray:  # pragma: no cover - compiled
     n = u.shape[0]
     k_terms = coef.shape[0]
-    y = np.zeros(n)
+    lead = max(ylag.max(), ulag.max(), 0)
+    # the signals behind `lead` zeros: x(t - l) = x_pad[lead + t - l], no test for t < l
+    y = np.zeros(lead + n)
+    u_pad = np.zeros(lead + n)
+    u_pad[lead:] = u
     n0 = y0.shape[0]
     for t in range(n):
         if t < n0:
-            y[t] = y0[t]
+            y[lead + t] = y0[t]
             continue
         acc = 0.0
         for k in range(k_terms):
@@ -101,15 +105,15 @@ def _simulate_kernel(
                 lag = ylag[k, j]
                 if lag == 0:
                     break
-                v *= y[t - lag] if t - lag >= 0 else 0.0
+                v *= y[lead + t - lag]
             for j in range(ulag.shape[1]):
                 lag = ulag[k, j]
                 if lag == 0:
                     break
-                v *= u[t - lag] if t - lag >= 0 else 0.0
+                v *= u_pad[lead + t - lag]
             acc += v
-        y[t] = acc
-    return y
+        y[lead + t] = acc
+    return y[lead:].copy()
 
 
 def _lag_matrix(lag_lists: Sequence[tuple[int, ...]]) -> np.ndarray:
