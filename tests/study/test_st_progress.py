@@ -90,3 +90,24 @@ def test_simulate_command_logs_its_stage_without_a_terminal(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 0, err
     assert "simulating round cuts: 1/1 done in" in err
+
+
+def test_demo_announces_the_simulate_stage_before_the_first_round_cut(tmp_path, monkeypatch):
+    import toolwatch.simulate
+    from toolwatch._errors import ToolwatchError
+    from toolwatch.study import run_demo
+
+    calls: list[tuple[str, int, int]] = []
+    seen_at_start: list[tuple[str, int, int]] = []
+
+    def fake_simulate(*args, **kwargs):
+        seen_at_start.extend(calls)
+        raise ToolwatchError("stop before simulating")
+
+    monkeypatch.setattr(toolwatch.simulate, "simulate_experiment", fake_simulate)
+    try:
+        run_demo(tmp_path / "out", quick=True, cache_dir=tmp_path / "cache", n_workers=1,
+                 progress=lambda *a: calls.append(a))
+    except ToolwatchError:
+        pass
+    assert seen_at_start == [("simulate", 0, 2 * 6 * 6)]

@@ -106,3 +106,18 @@ def test_when_text():
         "4 round cuts early", "1 round cut early", "in the crossing round cut",
         "1 round cut late", "3 round cuts late"]
     assert when_text(float("nan")) == ""
+
+
+def test_default_charts_table_ii_is_the_papers_size():
+    """All nine default charts: Table II keeps the paper's two, the rest go apart."""
+    manifest = _manifest()
+    traces = {("T1", name): ChartTrace("T1", name, spec["features"],
+                                       _trace(manifest, "nofrf", (5, 2)).rows, 30, 400.0)
+              for name, spec in DEFAULT_CHARTS.items()}
+    alarms = alarm_rows(traces, manifest, DEFAULT_CHARTS)
+    table = table_ii(alarms, manifest, DEFAULT_CHARTS)
+    assert list(table.columns) == ["tool", "VB ≥ 300 µm", "NOFRF alarm", "NOFRF VB",
+                                   "NOFRF ARL0", "signal features alarm",
+                                   "signal features VB", "signal features ARL0"]
+    alt = alternatives_table(alarms, manifest, DEFAULT_CHARTS)
+    assert len(alt) == 6 and "NOFRF, no moving window" not in set(alt["chart"])
