@@ -22,6 +22,7 @@ from toolwatch.study import (
     paper_tool,
     save_study,
     summarize,
+    when_text,
 )
 
 logger = logging.getLogger(__name__)
@@ -173,7 +174,13 @@ def write_report(result: StudyResult, out_dir: str | Path | None = None,
     if result.notes:
         parts.append("<h2>Calibration warnings of the monitor</h2><ul>" + "".join(
             f"<li>{html.escape(n)}</li>" for n in result.notes) + "</ul>")
-    parts.append("<h2>Alarms (all charts)</h2>" + _table_html(result.alarms))
+    alarms = result.alarms.copy()
+    if "rounds_after_vb" in alarms.columns:  # the signed distance in words beside it
+        alarms.insert(alarms.columns.get_loc("rounds_after_vb") + 1, "early or late",
+                      [when_text(float(v)) for v in alarms["rounds_after_vb"]])
+    parts.append("<h2>Alarms (all charts)</h2><p><code>rounds_after_vb</code>: round cuts "
+                 "from the first round cut with VB at the threshold to the alarm's "
+                 "(negative: early, before it).</p>" + _table_html(alarms))
     result.timings["report"] = time.perf_counter() - t0
     timings = pd.DataFrame({"stage": list(result.timings),
                             "seconds": [f"{v:.2f}" for v in result.timings.values()]})
