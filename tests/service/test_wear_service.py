@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import io
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -182,6 +185,15 @@ def test_dashboard_draws_the_estimate_beside_the_chart(tmp_path, servers, reques
             assert int(panel.get_attribute("data-alarms")) == n_alarm > 0
             assert "WEAR ALARM" in page.locator("#status").text_content()
             wait(page, "#alarms tbody tr")
+            shots = os.environ.get("TOOLWATCH_SCREENSHOTS")
+            if shots:  # docs/service.md's picture of the wear panel
+                from PIL import Image
+
+                page.set_viewport_size({"width": 1200, "height": 1000})
+                page.wait_for_timeout(500)
+                png = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
+                png.quantize(colors=128, method=Image.Quantize.FASTOCTREE).save(
+                    Path(shots) / "dash-wear.png", optimize=True)
         finally:
             browser.close()
 

@@ -207,7 +207,7 @@ async function loadAlarms() {
     const tr = document.createElement("tr");
     tr.id = "alarm-" + a.kind + "-" + a.id;
     tr.className = a.ack_reason ? "done" : "open";
-    const what = a.kind === "wear" ? "VB \u2265 " + a.limit.toFixed(0) : Charts.fmt(a.statistic);
+    const what = a.kind === "wear" ? "VB " + a.wear_um.toFixed(0) : Charts.fmt(a.statistic);
     for (const v of [new Date(a.time * 1000).toISOString().slice(5, 19).replace("T", " "),
       a.machine + " / " + a.tool, a.segment_id, what]) {
       const td = text("td", v);
