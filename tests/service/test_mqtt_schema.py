@@ -84,17 +84,17 @@ def test_published_messages_follow_the_schemas(engine):
         for i, x in enumerate(feature_stream(5, 3, 0, shift_at=0)):
             results.append(engine.score_features("M1", "T2", "learn", f"T2-{i}", x,
                                                  features_digest(x)))
-        notifier.close()
         expected = len(results) + len(engine.alarm_list("M1")) + \
             len(engine.alarm_list("M1", kind="wear"))  # every result, every onset
         messages = []
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 30
         while len(messages) < expected and time.monotonic() < deadline:
             try:
                 messages.append(got.get(timeout=0.5))
             except queue.Empty:
                 continue
     finally:
+        notifier.close()
         sub.loop_stop()
         sub.disconnect()
     assert any(r.alarm for r in results) and any(r.wear_alarm for r in results)

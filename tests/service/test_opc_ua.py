@@ -241,7 +241,8 @@ class FlakyEngine:
         return self.engine.tool_change(machine, tool, operation)
 
 
-def test_unreachable_cnc_is_retried_with_back_off_and_nothing_is_lost(engine):
+@pytest.mark.parametrize("mode", ["poll", "subscribe"])
+def test_unreachable_cnc_is_retried_with_back_off_and_nothing_is_lost(engine, mode):
     from asyncua import ua
 
     issue_token(engine.storage, "M1")
@@ -257,7 +258,7 @@ def test_unreachable_cnc_is_retried_with_back_off_and_nothing_is_lost(engine):
         seen: list[dict[str, Any]] = []
         client = CncClient(flaky, f"opc.tcp://127.0.0.1:{relay_port}/cnc/", "M1",
                            tool_node="ns=2;s=Channel1.ActiveTool", tool_format="T{}",
-                           mode="poll", interval=0.05, retry_initial=0.1, retry_max=0.4,
+                           mode=mode, interval=0.05, retry_initial=0.1, retry_max=0.4,
                            timeout=1.0, on_status=seen.append)
         try:
             await client.start()  # returns although nothing listens there

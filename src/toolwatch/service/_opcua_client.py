@@ -41,6 +41,36 @@ logger = logging.getLogger(__name__)
 EMPTY_TOOLS = ("", "0", "None")
 
 
+#: asyncua's client loggers whose records on a lost connection carry a traceback.
+_ASYNCUA_LOGGERS = ("asyncua.client.ua_session", "asyncua.client.ua_session.UaSession",
+                    "asyncua.client.client", "asyncua.client.ua_client.UaClient",
+                    "asyncua.client.ua_client.UASocketProtocol", "asyncua.common.subscription")
+
+
+class _OneLine(logging.Filter):
+    """Fold a record's traceback into its message: a lost CNC is one log line."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.exc_info and record.exc_info[1] is not None:
+            exc = record.exc_info[1]
+            record.msg = f"{record.getMessage()}: {type(exc).__name__}: {exc}"
+            record.args = None
+            record.exc_info = None
+            record.exc_text = None
+        return True
+
+
+_ONE_LINE = _OneLine()
+
+
+def one_line_asyncua_logs() -> None:
+    """Log asyncua's client failures (a CNC unreachable or lost) without tracebacks."""
+    for name in _ASYNCUA_LOGGERS:
+        log = logging.getLogger(name)
+        if _ONE_LINE not in log.filters:
+            log.addFilter(_ONE_LINE)
+
+
 @dataclass(frozen=True)
 class CncContext:
     """What the CNC is doing: the active tool and operation (None until read)."""
@@ -203,6 +233,7 @@ class CncClient:
         """Start connecting in the background (returns at once, also when unreachable)."""
         if self._task is not None:
             return
+        one_line_asyncua_logs()
         self._stopping = asyncio.Event()
         self._pending = asyncio.Queue()
         self._wake = asyncio.Event()
@@ -264,6 +295,7 @@ class CncClient:
 
         client = Client(self.url, timeout=self.timeout,
                         watchdog_intervall=min(self.timeout, 1.0))
+        client.session_timeout = 600_000  # what servers grant by default (asyncua's: 10 min)
         lost = asyncio.Event()
 
         async def on_lost(exc: Exception) -> None:
@@ -363,8 +395,8 @@ class CncClient:
                     delay = min(2.0 * delay, self.retry_max)
             self._applied += 1
             self._changes.append(tool)
-            logger.info("CNC %s: %s on %s: retired lives %s, a new life starts", self.url,
-                        tool, self.machine, retired)
+            logger.info("CNC %s: tool change to %s on %s taken (lives retired: %s)",
+                        self.url, tool, self.machine, retired or "none")
             self._pending.task_done()
             self._notify()
 
