@@ -101,13 +101,15 @@ def life_state(phase: str, last: Any, unacknowledged: int) -> str:
 
 
 def _check_text(value: Any, what: str, limit: int, required: bool) -> str | None:
-    if value is None or (isinstance(value, str) and not value.strip() and not required):
-        return None
-    if not isinstance(value, str) or not value.strip() or len(value) > limit or \
-            not value.isprintable():
-        need = "is required: give" if required and not (isinstance(value, str)
-                                                         and value.strip()) else "must be"
-        raise ToolwatchError(f"{what} {need} 1-{limit} printable characters, got {value!r:.60}")
+    """A free-text field: stripped, 1-``limit`` printable characters; None if optional
+    and empty."""
+    if value is None or (isinstance(value, str) and not value.strip()):
+        if not required:
+            return None
+        raise ToolwatchError(f"{what} is required: give 1-{limit} printable characters")
+    if not isinstance(value, str) or len(value) > limit or not value.isprintable():
+        raise ToolwatchError(f"{what} must be 1-{limit} printable characters, got "
+                             f"{value!r:.60}")
     return value.strip()
 
 
