@@ -132,6 +132,10 @@ def test_the_walkthrough_runs_as_written(tmp_path, monkeypatch, capsys):
     assert by_file["T1_L1_R1.tdms"] == 60.0 and by_file["T1_L3_R2.tdms"] == 285.0
     doc = read_features_config(tmp_path / "t1.parquet")
     assert doc["config"]["preprocess"]["target_fs"] == 2560.0  # adapted to 10 kHz
+    # ... and said (issue 14: "a 10 kHz recording is accepted silently")
+    t1_out = next(o.out for a, o in outputs.items() if a.startswith("extract recordings/T1"))
+    assert "features: NOFRF orders 1-3 on 167-177 Hz (243 values), model rate 2560 Hz" \
+        in t1_out
     assert doc["extraction"] == {"channels": ["spindle", "base"], "fs": None,
                                  "length": 0.5, "every": 0.5}
     # the monitor file carries the extractor and the segmentation of its table
