@@ -130,8 +130,6 @@ def identify(
                           degree=degree,
                           terms=terms, scaling=scaling, length=length, every=every,
                           input=input_ch, output=output_ch, fs=fs)
-    if cfg.channels is None:
-        raise ToolwatchError("give the input and output channels (--input, --output)")
     options = cfg.identify_options()
     for key, value in (("ny", ny), ("nu", nu), ("max_terms", max_terms)):
         if value is not None:
@@ -150,7 +148,8 @@ def identify(
                                      f"{'; '.join(seg.problems)}")
             u, y, rate = seg.u, seg.y, seg.fs
         model = extractor.identify_segment(u, y, rate, channel_properties(rec))
-    model.extra["source"] = {"file": str(file), "input": cfg.input, "output": cfg.output,
+        channels = rec.channels
+    model.extra["source"] = {"file": str(file), "input": channels[0], "output": channels[1],
                              "segment": segment, "length": cfg.length, "every": cfg.every,
                              "preprocess": extractor.preprocess.to_config(),
                              "scaling": cfg.to_dict()["scaling"]}
