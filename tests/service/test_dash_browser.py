@@ -34,7 +34,7 @@ def numbers(labels: list[str]) -> list[float]:
 
 
 def test_operator_dashboard_from_teach_in_to_tool_change(tmp_path, servers, request):
-    from playwright.sync_api import sync_playwright
+    from playwright.sync_api import expect, sync_playwright
 
     chromium = service_env("TOOLWATCH_TEST_CHROMIUM")
     shots = Path(os.environ.get("TOOLWATCH_SCREENSHOTS") or tmp_path)
@@ -121,11 +121,12 @@ def test_operator_dashboard_from_teach_in_to_tool_change(tmp_path, servers, requ
                 post(1)
             tile_state("alarm")
             assert page.locator("#tool-M1-T7 .word").text_content() == "ALARM"
+            expect(page.locator("#tool-M1-T7")).to_have_css("animation-name", "flash")
             wait("#alarms tr.open")
             assert page.locator("#alarms tr.open").count() == 1
             shot("alarm")
 
-            # acknowledge: token, reason, who; the tile stops flashing
+            # acknowledge: token, reason, who; the tile stops flashing (its animation)
             page.fill("#token", token)
             page.dispatch_event("#token", "change")
             page.click("#alarms tr.open .ack-button")
@@ -136,6 +137,7 @@ def test_operator_dashboard_from_teach_in_to_tool_change(tmp_path, servers, requ
             tile_state("acknowledged")
             wait("#alarms tr.done")
             assert page.locator("#alarms tr.open").count() == 0
+            expect(page.locator("#tool-M1-T7")).to_have_css("animation-name", "none")
             row = page.locator("#alarms tr.done td.ack").text_content()
             assert row.startswith("worn, A. Operator") and "flank wear visible" in row
             wait('#record:has-text("1 acknowledged")')
