@@ -47,6 +47,9 @@ def test_a_band_that_cannot_fit_is_refused_with_the_reason():
     with pytest.raises(DataError, match="reaches 531 Hz"):
         ExtractConfig().extractor(1000.0)
     assert ExtractConfig(orders=2).resolved_model_rate(1000.0) == 1000.0  # 354 < 400
+    # an excitation the model rate cannot hold is refused here too, not per segment
+    with pytest.raises(DataError, match=r"2560 / 0.3 = 8533.33"):
+        ExtractConfig(resolution=0.3).extractor(51200.0)
 
 
 def test_toml_flags_and_python_give_the_same_extractor(tmp_path):

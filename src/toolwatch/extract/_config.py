@@ -253,12 +253,14 @@ class ExtractConfig:
         from toolwatch.preprocess import Preprocessor
 
         rate = self.resolved_model_rate(fs, where=where)
-        return NofrfExtractor(
+        extractor = NofrfExtractor(
             preprocess=Preprocessor(detrend=self._detrend, target_fs=rate),
             identify=self.identify_options(), band=self.band, orders=self.orders,
             duration=self.duration, amplitude=self.amplitude, resolution=self.resolution,
             amplitude_fraction=self.amplitude_fraction, structure=self.structure,
             log=self.log, scaling=self.scaling)
+        extractor.plan(rate)  # the excitation at this rate: its errors now, not per segment
+        return extractor
 
     def extractor_for_files(self, files: Sequence[str | os.PathLike[str]]) -> Any:
         """The extractor for these recordings, refused before any extraction if unusable.
