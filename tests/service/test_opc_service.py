@@ -89,3 +89,20 @@ def test_posts_without_a_tool_take_the_cncs(engine):
     assert service.resolve("M1", None, None) == ("7", "O1")
     assert service.resolve("M1", None, "finish") == ("7", "finish")
     assert service.resolve("M1", "7", None) == ("7", "O1")
+
+
+def test_a_busy_opcua_port_is_one_line(engine):
+    import socket
+
+    from toolwatch.service._opcua_server import OpcUaServer
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        endpoint = f"opc.tcp://127.0.0.1:{busy.getsockname()[1]}/toolwatch/"
+        server = OpcUaServer(engine, endpoint)
+        with pytest.raises(ToolwatchError, match=r"cannot listen on .* address already in "
+                                                 r"use.*choose another port"):
+            asyncio.run(server.start())
+    server({"type": "segment", "machine": "M1"})  # a failed server takes no events
+    asyncio.run(server.stop())

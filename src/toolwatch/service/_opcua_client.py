@@ -41,10 +41,11 @@ logger = logging.getLogger(__name__)
 EMPTY_TOOLS = ("", "0", "None")
 
 
-#: asyncua's client loggers whose records on a lost connection carry a traceback.
+#: asyncua's loggers whose records on a lost connection (or a busy port) carry a traceback.
 _ASYNCUA_LOGGERS = ("asyncua.client.ua_session", "asyncua.client.ua_session.UaSession",
                     "asyncua.client.client", "asyncua.client.ua_client.UaClient",
-                    "asyncua.client.ua_client.UASocketProtocol", "asyncua.common.subscription")
+                    "asyncua.client.ua_client.UASocketProtocol", "asyncua.common.subscription",
+                    "asyncua.server.server", "asyncua.server.binary_server_asyncio")
 
 
 class _OneLine(logging.Filter):
@@ -64,7 +65,8 @@ _ONE_LINE = _OneLine()
 
 
 def one_line_asyncua_logs() -> None:
-    """Log asyncua's client failures (a CNC unreachable or lost) without tracebacks."""
+    """Log asyncua's failures (a CNC unreachable or lost, a port in use) without
+    tracebacks, one line each."""
     for name in _ASYNCUA_LOGGERS:
         log = logging.getLogger(name)
         if _ONE_LINE not in log.filters:

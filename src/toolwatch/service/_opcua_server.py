@@ -139,6 +139,9 @@ class OpcUaServer:
         """Start listening and publish the state of every tool in the database."""
         from asyncua import Server, ua
 
+        from toolwatch.service._opcua_client import one_line_asyncua_logs
+
+        one_line_asyncua_logs()
         self._loop = asyncio.get_running_loop()
         self._queue = asyncio.Queue()
         server = Server()
@@ -160,7 +163,7 @@ class OpcUaServer:
         try:
             await server.start()
         except OSError as exc:
-            self._server = None
+            self._server = self._loop = self._queue = None  # take no events
             raise ToolwatchError(f"cannot listen on {self.endpoint} ({exc}); choose another "
                                  "port with --opcua-endpoint") from exc
         snapshot = await asyncio.to_thread(self._snapshot)
