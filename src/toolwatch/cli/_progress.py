@@ -217,7 +217,7 @@ class StageProgress:
         self.console.print(line, highlight=False, markup=False, soft_wrap=True)
 
     def _run_timer(self) -> None:
-        while not self._stop.wait(self.interval / 2):
+        while not self._stop.wait(min(self.interval, FIRST_LINE_S) / 2):
             self.tick()
 
 
