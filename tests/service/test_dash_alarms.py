@@ -337,3 +337,28 @@ def test_the_feature_panel_is_named_by_the_extractor():
     assert feature_set(nofrf) == "NOFRF |G_n|, orders 1-2 on n·[160, 180] Hz"
     assert feature_set({**nofrf, "log": True}).startswith("NOFRF log10 |G_n|")
     assert feature_set(STATS) == "signal statistics (output channel)"
+
+
+def test_an_unknown_monitor_keyword_stored_earlier_fails_the_teach_in_with_a_409(engine):
+    """Issue 15's defect: settings with an unknown keyword (accepted by an earlier version,
+    so stored) made the post completing the teach-in and every later one a 500, the life
+    staying "training". Now the life is "failed" with the TypeError, posts get 409."""
+    from toolwatch.service._results import LifeFailed
+    from toolwatch.service._storage import operations
+    from toolwatch.service._upload import features_digest
+
+    issue_token(engine.storage, "M1")
+    engine.configure_operation("M1", "op", STATS, MONITOR, teach_in_segments=N_TRAIN)
+    with engine.storage.write() as (conn, _):
+        conn.execute(update(operations).values(monitor={**MONITOR, "windw": 5}))
+    X = feature_stream(16, N_TRAIN, 2, shift_at=1, dim=len(NAMES))
+    for i, x in enumerate(X[:N_TRAIN]):
+        r = engine.score_features("M1", "T1", "op", f"s{i}", x, features_digest(x))
+    assert r.phase == "learning"
+    state = engine.tool_states()[0]
+    assert state["state"] == "failed"
+    assert state["error"].startswith("TypeError: ") and "windw" in state["error"]
+    for i in (N_TRAIN, N_TRAIN + 1):
+        with pytest.raises(LifeFailed, match="failed: TypeError: .*windw"):
+            engine.score_features("M1", "T1", "op", f"s{i}", X[i], features_digest(X[i]))
+    assert engine.history("M1", "T1")["n_segments"] == N_TRAIN  # nothing stored after
