@@ -153,8 +153,17 @@ def test_the_walkthrough_runs_as_written(tmp_path, monkeypatch, capsys):
     # the 250 Hz CSV: refused as NOFRF before any table was written, fine as statistics
     meta3, X3, _ = read_features(tmp_path / "mill.parquet")
     assert len(meta3) == 60 and np.isfinite(X3).all()
+    # monitor on a recording: its four snapshots scored, as watch scores them below
+    points = [line for line in outputs[
+        "monitor t1.monitor.json incoming/T1_L3_R3.h5 --points"].out.splitlines()
+        if re.match(r"\s+\d+\s", line)]
+    assert len(points) == 4, points
     # watch: the HDF5 round cut cut into the training snapshots, each scored
     lines = [json.loads(line) for line in outputs[
         "watch incoming --monitor t1.monitor.json --tool T1 --once --json"].out.splitlines()]
     assert [line["segment_id"] for line in lines] == [f"T1_L3_R3.h5#{k}" for k in range(4)]
     assert all(line.get("statistic") is not None for line in lines), lines
+    # the same snapshots and features by both routes: the same statistics
+    printed = [float(re.search(r"([-+0-9.eE]+)\s+(?:above)?\s*run \d+$", p).group(1))
+               for p in points]
+    np.testing.assert_allclose(printed, [line["statistic"] for line in lines], rtol=1e-4)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -100,7 +101,9 @@ def _arl(value: float, cap: float) -> str:
 @app.command("monitor")
 def monitor_cmd(
     monitor_file: Path = typer.Argument(..., help="Monitor file written by 'toolwatch train'."),
-    features: Path = typer.Argument(..., help="Feature table (.parquet) to monitor."),
+    features: Path = typer.Argument(
+        ..., help="Feature table (.parquet) to monitor, or a recording: cut into the "
+                  "monitor file's snapshots and featurised with its extractor."),
     where: str | None = typer.Option(None, "--where",
                                      help="Rows to score (default: those not trained on)."),
     tool: str | None = typer.Option(None, "--tool", help="Tool to monitor (default: trained)."),
@@ -121,9 +124,13 @@ def monitor_cmd(
                          (heatmap_png, "--heatmap")):
         check_figure_path(path, option)
     mon = Monitor.load(monitor_file)
-    check_query(features, where, "--where")
-    _check_same_extractor(mon, features, monitor_file)
-    res, sel = monitor_table(mon, features, where, tool)
+    with tempfile.TemporaryDirectory(prefix="toolwatch-monitor-") as scratch:
+        if features.suffix.casefold() != ".parquet" and not features.is_dir():
+            features = _featurise(mon, monitor_file, features, Path(scratch))
+            where = where or "segment >= 0"  # every snapshot of the recording
+        check_query(features, where, "--where")
+        _check_same_extractor(mon, features, monitor_file)
+        res, sel = monitor_table(mon, features, where, tool)
     summary = monitor_summary(res, sel)
     summary["contributions"], contrib = contribution_summary(mon, sel, res)
     figures = [(png, "chart"), (contrib_png, "bar"), (heatmap_png, "heatmap")]
@@ -186,3 +193,32 @@ def _check_same_extractor(mon: Any, features: Path, monitor_file: Path) -> None:
     raise ToolwatchError(f"{features.name} was extracted with another configuration than "
                          f"{monitor_file.name} was trained on ({diff}); extract it with the "
                          "training table's settings or train on this table")
+
+
+def _featurise(mon: Any, monitor_file: Path, recording: Path, folder: Path) -> Path:
+    """The feature table of one recording, cut and featurised as the monitor's training."""
+    from toolwatch.extract import extract_features
+    from toolwatch.features import from_config
+
+    config = getattr(mon, "extractor_", None)
+    reading = getattr(mon, "extraction_", None) or {}
+    if not isinstance(config, dict) or not reading.get("length"):
+        missing = "extractor" if not isinstance(config, dict) else "segmentation"
+        raise ToolwatchError(f"{monitor_file.name} names no {missing} (trained before "
+                             "monitor files carried them); extract the recording with "
+                             "`toolwatch extract` and monitor the table")
+    if not recording.is_file():
+        raise ToolwatchError(f"no such file: {recording}; give a feature table (.parquet) "
+                             "or a recording")
+    table = folder / "features.parquet"
+    tool = (getattr(mon, "extra_", None) or {}).get("tool")
+    summary = extract_features(
+        [recording], table, from_config(config), channels=reading.get("channels"),
+        fs=reading.get("fs"), length=float(reading["length"]),
+        every=float(reading.get("every") or reading["length"]),
+        file_meta={str(recording): {"tool": tool}} if tool is not None else None)
+    if summary.n_extracted == 0:
+        reasons = summary.failure_lines()
+        raise ToolwatchError(f"no snapshot of {recording.name} could be featurised"
+                             + (f": {reasons[0]}" if reasons else ""))
+    return table
