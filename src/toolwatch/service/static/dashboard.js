@@ -349,6 +349,7 @@ function init() {
     sessionStorage.setItem(TOKEN_KEY, input.value.trim());
     if (source) source.close();
     source = connect();
+    load();  // reads may need the token (toolwatch serve --read-auth)
   };
   document.getElementById("log-scale").onchange = draw;
   document.getElementById("ack-form").onsubmit = submitAck;
@@ -364,10 +365,14 @@ function init() {
   // stream (the stream relays the database's new segments, alarms and lives): reload
   // tiles and alarms every 15 s
   setInterval(() => { loadTiles().catch(() => {}); loadAlarms().catch(() => {}); }, 15000);
-  loadTiles().then(loadAlarms).catch((e) => {
+  load();
+  source = connect();
+}
+
+function load() {
+  return loadTiles().then(loadAlarms).then(refresh).catch((e) => {
     document.getElementById("status").textContent = "could not load: " + e.message;
   });
-  source = connect();
 }
 
 init();
