@@ -20,6 +20,14 @@ the extractor, and the table (rows buffered, part files written, the table merge
 the inter-process cost per snapshot, measured as the pickle round trip of a task and of
 its result, and as the CPU of all processes of a 1-worker pool minus the serial run's on
 the same files.
+
+Start-up (``--startup``, also in the full run): whole commands in fresh interpreters, CPU
+of the process and everything it waited for (``RUSAGE_CHILDREN``), median of 3:
+``python -c "import numpy"`` (the floor), the imports of the extraction path, the same
+plus one call of a cached numba kernel (numba's own first-use cost), ``toolwatch --help``,
+and ``toolwatch extract`` on a 1-s and a 12-s recording (one snapshot a second), serial and
+with ``--workers 1``: the 12-s run minus the 1-s run over 11 is the CLI's cost per extra
+snapshot, the 1-s run minus that is the start-up.
 """
 
 from __future__ import annotations
@@ -230,6 +238,65 @@ def stages(folder: Path, quick: bool) -> dict[str, Any]:
             "load_average_1min": os.getloadavg()[0]}
 
 
+def _child_cpu(cmd: list[str], repeats: int = 3) -> dict[str, float]:
+    """Median CPU (user + system, all processes) and wall seconds of ``cmd``."""
+    import statistics
+    import subprocess
+
+    cpu, wall = [], []
+    for _ in range(repeats):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        wall.append(time.perf_counter() - t0)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return {"cpu_s": statistics.median(cpu), "wall_s": statistics.median(wall)}
+
+
+def startup(folder: Path) -> dict[str, Any]:
+    """Whole-command CPU and wall time of the start-up and of the CLI per snapshot."""
+    from _signals import FS, long_recording
+
+    py = sys.executable
+    cli = [py, "-m", "toolwatch"]
+    files = {}
+    for seconds in (1, 12):
+        files[seconds] = folder / f"startup{seconds}.tdms"
+        _write_tdms(files[seconds], long_recording(float(seconds), block=min(10.0, seconds),
+                                                   seed=20), FS)
+    path_imports = ("import toolwatch.preprocess, toolwatch.narx, toolwatch.nofrf, "
+                    "toolwatch.io")
+    kernel = "; import numpy as np; toolwatch.narx.NarxModel.from_json(" \
+             "'{\"format\": \"toolwatch.narx/1\", \"fs\": 1.0, \"terms\": [{\"coef\": 0.5, " \
+             "\"y_lags\": [1], \"u_lags\": []}]}').simulate(np.ones(4))"
+    out: dict[str, Any] = {
+        "python_numpy": _child_cpu([py, "-c", "import numpy"]),
+        "extraction_path_imports": _child_cpu([py, "-c", path_imports]),
+        "imports_and_first_numba_call": _child_cpu([py, "-c", path_imports + kernel]),
+        "toolwatch_help": _child_cpu([*cli, "--help"]),
+    }
+    for workers in (None, 1):
+        key = "serial" if workers is None else f"workers_{workers}"
+        runs = {}
+        for seconds, path in files.items():
+            cmd = [*cli, "extract", str(path), "-o", str(folder / f"st{seconds}.parquet"),
+                   "--every", "1", "--overwrite"]
+            runs[seconds] = _child_cpu(cmd + ([] if workers is None else
+                                              ["--workers", str(workers)]))
+        per_cpu = (runs[12]["cpu_s"] - runs[1]["cpu_s"]) / 11
+        per_wall = (runs[12]["wall_s"] - runs[1]["wall_s"]) / 11
+        out[f"extract_{key}"] = {
+            "one_second_file": runs[1], "twelve_second_file": runs[12],
+            "cpu_ms_per_extra_snapshot": 1e3 * per_cpu,
+            "wall_ms_per_extra_snapshot": 1e3 * per_wall,
+            "startup_cpu_s": runs[1]["cpu_s"] - per_cpu,
+            "startup_wall_s": runs[1]["wall_s"] - per_wall,
+        }
+    out["load_average_1min"] = os.getloadavg()[0]
+    return out
+
+
 def long_run(folder: Path, quick: bool) -> dict[str, Any]:
     from _signals import FS, long_recording
     from toolwatch.parallel import ProcessExecutor
@@ -263,6 +330,7 @@ def main(quick: bool = False) -> dict[str, Any]:
         # the long run first: ru_maxrss is a high-water mark of the whole process
         result = {"cores": len(os.sched_getaffinity(0)), "long_recording": long_run(folder, quick)}
         result["stages"] = stages(folder, quick)
+        result["startup"] = startup(folder)
         result["throughput"] = throughput(folder, quick)
     return result
 
@@ -270,7 +338,10 @@ def main(quick: bool = False) -> dict[str, Any]:
 if __name__ == "__main__":
     import json
 
-    if "--stages" in sys.argv:  # the stage breakdown alone
+    if "--startup" in sys.argv:  # the start-up figures alone
+        with tempfile.TemporaryDirectory(prefix="toolwatch-bench-") as tmp:
+            print(json.dumps(startup(Path(tmp)), indent=2))
+    elif "--stages" in sys.argv:  # the stage breakdown alone
         import scipy.linalg  # noqa: F401  (load SciPy's BLAS before limiting it)
         from threadpoolctl import threadpool_limits
 

@@ -1,4 +1,4 @@
-"""The default pre-processing without scipy.signal: its FIR equals SciPy's bit for bit."""
+"""Start-up: the default extraction path imports no heavy SciPy module; its FIR is SciPy's."""
 
 import subprocess
 import sys
@@ -16,7 +16,7 @@ def test_decimation_fir_is_scipy_firwin_bit_for_bit(q):
     np.testing.assert_array_equal(ours, signal.firwin(20 * q + 1, 1.0 / q, window="hamming"))
 
 
-def test_default_extraction_path_imports_neither_scipy_signal_nor_optimize():
+def test_default_extraction_path_imports_no_scipy_signal_optimize_stats_or_fft():
     code = ("import sys, numpy as np\n"
             "from toolwatch.preprocess import Preprocessor\n"
             "from toolwatch.narx import identify\n"
@@ -28,7 +28,7 @@ def test_default_extraction_path_imports_neither_scipy_signal_nor_optimize():
             "NofrfPlan(Excitation.sinc(167.0, 177.0, pre.fs, duration=2.0, resolution=0.25), 3)"
             ".evaluate(m, warn=False)\n"
             "print(sorted(k for k in sys.modules if k in ('scipy.signal', 'scipy.optimize',"
-            " 'scipy.stats')))\n")
+            " 'scipy.stats', 'scipy.fft', 'pandas')))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import fft
 
 from toolwatch._errors import DataError, ModelError, ToolwatchError
 from toolwatch.narx import NarxModel
@@ -343,7 +342,7 @@ class NofrfPlan:
         self.energy: list[np.ndarray] = []
         self.band_of: list[tuple[float, float]] = []
         for n in range(1, self.max_order + 1):
-            spectrum = fft.rfft(u_pad**n)
+            spectrum = np.fft.rfft(u_pad**n)
             mag = np.abs(spectrum)
             rel = mag / mag.max()
             if self.bands == "full":
@@ -403,7 +402,7 @@ class NofrfPlan:
             )
         all_orders = gale_orders(model, self.u, self.check_order)
         y_orders = all_orders[:self.max_order]
-        spectra = fft.rfft(np.stack(y_orders), axis=-1)  # one call for the N orders
+        spectra = np.fft.rfft(np.stack(y_orders), axis=-1)  # one call for the N orders
         results = []
         for n, y_n in enumerate(y_orders, start=1):
             idx = self.index[n - 1]
