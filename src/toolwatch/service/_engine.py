@@ -21,6 +21,11 @@ Trained monitors are kept in memory per life and model version, not re-read per 
 Segment ids are idempotent: a repeated post with the same data returns the stored result
 and changes nothing; the same id with other data is refused.
 
+A teach-in whose fit fails leaves the life ``"failed"`` with the error
+(:mod:`toolwatch.service._teachin`); its later segments are refused (409). A tool change
+retires the tool's lives and starts the new one at once. Alarm handling (acknowledgements,
+states, the alarm record) is :class:`~toolwatch.service._acks.AlarmHandling`, a base.
+
 References
 ----------
 .. [1] H. Gui, Z.-Q. Lang, J. Liu, H. Laalej, "Tool Condition Monitoring Based on
