@@ -231,11 +231,15 @@ class FlakyEngine:
     def __init__(self, engine: Any, fail: int) -> None:
         self.engine, self.fail = engine, fail
         self.calls: list[str] = []
+        self.pending: list[int] = []
+        self.client: CncClient | None = None
         self.lock = threading.Lock()
 
     def tool_change(self, machine: str, tool: str, operation: str | None = None) -> list[int]:
         with self.lock:
             self.calls.append(tool)
+            if self.client is not None:
+                self.pending.append(self.client.status()["pending_tool_changes"])
             if len(self.calls) <= self.fail:
                 raise RuntimeError("database is locked")
         return self.engine.tool_change(machine, tool, operation)
@@ -260,6 +264,7 @@ def test_unreachable_cnc_is_retried_with_back_off_and_nothing_is_lost(engine, mo
                            tool_node="ns=2;s=Channel1.ActiveTool", tool_format="T{}",
                            mode=mode, interval=0.05, retry_initial=0.1, retry_max=0.4,
                            timeout=1.0, on_status=seen.append)
+        flaky.client = client
         try:
             await client.start()  # returns although nothing listens there
             await until(lambda: client.status()["attempts"] >= 4, what="retries")
@@ -283,6 +288,7 @@ def test_unreachable_cnc_is_retried_with_back_off_and_nothing_is_lost(engine, mo
             await until(lambda: client.status()["tool_changes"] == 1, what="the tool change")
             assert client.context.tool == "T2"
             assert flaky.calls == ["T2", "T2", "T2"]  # refused twice, taken the third time
+            assert flaky.pending == [1, 1, 1]  # kept as pending while refused
             assert client.status()["pending_tool_changes"] == 0
         finally:
             await client.stop()

@@ -198,13 +198,12 @@ class CncClient:
         self._identities: dict[str, str] = {}
         self._last_tool: str | None = None
         self._settle_handle: asyncio.TimerHandle | None = None
-        self._changes: list[str] = []
         self._applied = 0
+        self._waiting = 0  # tool changes read, not yet taken by the engine
         self._task: asyncio.Task[None] | None = None
         self._worker: asyncio.Task[None] | None = None
         self._stopping = asyncio.Event()
         self._pending: asyncio.Queue[str] | None = None
-        self._wake: asyncio.Event | None = None
 
     # ------------------------------------------------------------------ public
     @property
@@ -227,7 +226,7 @@ class CncClient:
             else max(0.0, self._retry_at - time.time()),
             "attempts": self._attempts, "tool": ctx.tool, "operation": ctx.operation,
             "program": ctx.program,
-            "pending_tool_changes": 0 if self._pending is None else self._pending.qsize(),
+            "pending_tool_changes": self._waiting,
             "tool_changes": self._applied,
         }
 
@@ -238,7 +237,6 @@ class CncClient:
         one_line_asyncua_logs()
         self._stopping = asyncio.Event()
         self._pending = asyncio.Queue()
-        self._wake = asyncio.Event()
         self._set_state("connecting")
         self._worker = asyncio.create_task(self._apply_changes(), name=f"cnc {self.url} changes")
         self._task = asyncio.create_task(self._run(), name=f"cnc {self.url}")
@@ -255,7 +253,7 @@ class CncClient:
                 await asyncio.wait_for(self._pending.join(), timeout)
             except TimeoutError:
                 logger.error("CNC %s: %d tool changes not handed to the engine at stop",
-                             self.url, self._pending.qsize())
+                             self.url, self._waiting)
             self._worker.cancel()
             try:
                 await self._worker
@@ -276,6 +274,8 @@ class CncClient:
                 raise
             except Exception as exc:  # unreachable, refused, lost, bad node: retry
                 self._error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+                if self._state == "connected":
+                    delay = self.retry_initial  # lost after a session ran: start again
                 logger.warning("CNC %s: %s; retrying in %.1f s", self.url, self._error, delay)
             if self._stopping.is_set():
                 return
@@ -330,6 +330,8 @@ class CncClient:
                     except TimeoutError:
                         await self._read(client, nodes)
         finally:
+            if self._settle_handle is not None:
+                self._settle_handle.cancel()
             try:
                 await asyncio.wait_for(client.disconnect(), self.timeout)
             except Exception:  # the server is gone: nothing to close
@@ -352,6 +354,8 @@ class CncClient:
     def _observe(self) -> None:
         """Update the context from the values read; queue a tool change if one happened."""
         raw_tool = self._values.get("tool")
+        if isinstance(raw_tool, float) and raw_tool.is_integer():
+            raw_tool = int(raw_tool)  # a tool number sent as a Double
         tool = None if raw_tool is None or str(raw_tool) in EMPTY_TOOLS \
             else self.tool_format.format(raw_tool)
         program = self._values.get("program")
@@ -372,6 +376,7 @@ class CncClient:
         if changed and tool is not None:
             assert self._pending is not None
             self._pending.put_nowait(tool)
+            self._waiting += 1
             logger.info("CNC %s: tool change on %s to %s", self.url, self.machine, tool)
         if (tool, operation, program) != (previous.tool, previous.operation, previous.program) \
                 or previous.since is None:
@@ -396,7 +401,7 @@ class CncClient:
                     await asyncio.sleep(delay)
                     delay = min(2.0 * delay, self.retry_max)
             self._applied += 1
-            self._changes.append(tool)
+            self._waiting -= 1
             logger.info("CNC %s: tool change to %s on %s taken (lives retired: %s)",
                         self.url, tool, self.machine, retired or "none")
             self._pending.task_done()

@@ -60,6 +60,8 @@ DEFAULT_ENDPOINT = "opc.tcp://0.0.0.0:4840/toolwatch/"
 #: The state of a tool and its number in ``StateCode`` (for PLCs that compare integers).
 STATE_CODES = {"retired": 0, "learning": 1, "ok": 2, "warning": 3, "alarm": 4,
                "acknowledged": 5, "failed": 6}
+#: Longest delay (s) of a published value under a steady stream of events.
+_MAX_DELAY = 1.0
 #: OPC 40501-1 8.6.2: errors Severity 667-1000 (AlertType), messages <= 333.
 ALARM_SEVERITY = 800
 MESSAGE_SEVERITY = 200
@@ -252,14 +254,21 @@ class OpcUaServer:
 
     async def _drain(self) -> None:
         """Apply events in order; read the touched machines' states once no event came
-        for ``refresh`` seconds (one read per burst of segments, not one per segment)."""
+        for ``refresh`` seconds (one read per burst of segments, not one per segment),
+        and at least every ``_MAX_DELAY`` seconds under a steady stream."""
         assert self._queue is not None
+        loop = asyncio.get_running_loop()
+        due = 0.0  # the latest time the touched machines' states are published
         while True:
             try:
                 if self._touched:
-                    event = await asyncio.wait_for(self._queue.get(), self.refresh)
+                    wait = min(self.refresh, due - loop.time())
+                    if wait <= 0:
+                        raise TimeoutError
+                    event = await asyncio.wait_for(self._queue.get(), wait)
                 else:
                     event = await self._queue.get()
+                    due = loop.time() + _MAX_DELAY
             except TimeoutError:
                 await self._refresh()
                 continue
