@@ -106,3 +106,42 @@ def test_a_busy_opcua_port_is_one_line(engine):
             asyncio.run(server.start())
     server({"type": "segment", "machine": "M1"})  # a failed server takes no events
     asyncio.run(server.stop())
+
+
+def observed(client, readings):
+    """The tool changes ``client`` queues for a sequence of CNC readings (dicts of values
+    by node key, as its reads and subscriptions store them)."""
+
+    async def run():
+        client._pending = asyncio.Queue()
+        queued = []
+        for values in readings:
+            client._values.update(values)
+            client._observe()
+            while not client._pending.empty():
+                queued.append(client._pending.get_nowait())
+        return queued
+
+    return asyncio.run(run())
+
+
+def test_a_tool_change_is_a_new_tool_number_or_a_new_identity(engine):
+    from toolwatch.service._opcua_client import CncClient
+
+    plain = CncClient(engine, "opc.tcp://cnc:4840", "M1", "ns=2;s=T", tool_format="T{}")
+    readings = [{"tool": 1}, {"tool": 1}, {"tool": 0}, {"tool": 1}, {"tool": 2.0},
+                {"tool": None}, {"tool": 3}]
+    # the first reading sets the context; an empty spindle in between changes nothing
+    assert observed(plain, readings) == ["T2", "T3"]
+    assert plain.context.tool == "T3" and plain.context.operation == "default"
+
+    ident = CncClient(engine, "opc.tcp://cnc:4840", "M1", "ns=2;s=T", identity_node="ns=2;s=I",
+                      program_node="ns=2;s=P", operations={"O1": "rough"})
+    readings = [{"tool": 1, "identity": "A", "program": "O1"},
+                {"tool": 2, "identity": "B"},          # T2 seen first: no change
+                {"tool": 1, "identity": "A"},          # T1 back, same tool: no change
+                {"tool": 1, "identity": "C", "program": "O2"},  # T1 replaced: new life
+                {"tool": 2, "identity": "B"}]          # T2 back, same tool
+    assert observed(ident, readings) == ["1"]
+    assert (ident.context.tool, ident.context.operation, ident.context.program) == \
+        ("2", "O2", "O2")
