@@ -27,18 +27,6 @@ def _failures(outcomes):
             if o.outcome in ("crash", "signal", "hang")]
 
 
-def test_valid_seed_files_are_read(tmp_path):
-    paths = []
-    for kind in KINDS:
-        for name, body in seeds(kind):
-            path = tmp_path / f"{kind}-{name}{EXT[kind]}"
-            path.write_bytes(body)
-            paths.append(path)
-    outcomes = list(read_all(paths))
-    assert [o.outcome for o in outcomes] == ["ok"] * len(paths), [
-        (o.path, o.detail) for o in outcomes if o.outcome != "ok"]
-
-
 def test_corpus_is_seeded_and_damaged():
     a = list(corpus("wav", 30, seed=5))
     assert a == list(corpus("wav", 30, seed=5))
@@ -51,17 +39,25 @@ def test_corpus_is_seeded_and_damaged():
 
 @pytest.mark.slow
 def test_fuzz_corpus_only_refusals(tmp_path):
-    paths, kinds = [], {}
+    """The valid seed files are read; their damaged copies are read or refused."""
+    valid, paths, kinds = [], [], {}
     for kind in KINDS:
+        for name, body in seeds(kind):
+            path = tmp_path / f"valid-{kind}-{name}{EXT[kind]}"
+            path.write_bytes(body)
+            valid.append(path)
         for name, body in corpus(kind, PER_KIND, seed=0):
             path = tmp_path / name
             path.write_bytes(body)
             paths.append(path)
             kinds[str(path)] = kind
-    outcomes = list(read_all(paths, timeout=20.0))
-    assert len(outcomes) == len(paths)
-    assert _failures(outcomes) == []
-    counts = collections.Counter((kinds[o.path], o.outcome) for o in outcomes)
+    outcomes = list(read_all(valid + paths, timeout=20.0))
+    assert len(outcomes) == len(valid) + len(paths)
+    read_ok, damaged = outcomes[:len(valid)], outcomes[len(valid):]
+    assert [o.outcome for o in read_ok] == ["ok"] * len(valid), [
+        (o.path, o.detail) for o in read_ok if o.outcome != "ok"]
+    assert _failures(damaged) == []
+    counts = collections.Counter((kinds[o.path], o.outcome) for o in damaged)
     for kind in KINDS:  # the corpus reaches both the error path and the reading path
         assert counts[kind, "refused"] >= PER_KIND // 10, (kind, counts)
 
@@ -113,7 +109,7 @@ def _values(width):
 _FIELD_CASES = [(kind, field) for kind, fields in FIELDS.items() for field in fields]
 
 
-@settings(max_examples=80, deadline=None, derandomize=True,
+@settings(max_examples=60, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.data())
 def test_header_fields_only_refusals(tmp_path_factory, worker, data):

@@ -178,17 +178,24 @@ def test_hdf5_dataset_shape_beyond_its_storage(tmp_path):
 
 
 def test_parser_time_limit(tmp_path, monkeypatch):
-    """A parse that exceeds the time limit is refused (h5py spun > 90 s on some files)."""
-    u, y = signals()
-    path = tmp_path / "slow.h5"
+    """A parse that does not end is refused (h5py spun > 90 s on some damaged files).
+
+    The 'file' is a named pipe that no one writes to: opening it blocks forever.
+    """
+    import os
+
+    path = tmp_path / "never.h5"
+    os.mkfifo(path)
+    monkeypatch.setenv("TOOLWATCH_PARSE_TIMEOUT", "2")
+    _one_line_refusal(path, r"never\.h5 could not be parsed within 2 s \(the HDF5 file "
+                            r"\(h5py\) parser hangs on it\)")
+    monkeypatch.delenv("TOOLWATCH_PARSE_TIMEOUT")
+    u, y = signals()  # the next file gets a fresh worker
+    path = tmp_path / "ok.h5"
     with h5py.File(path, "w") as f:
         f.attrs["fs"] = FS
         f.create_dataset("spindle", data=u)
         f.create_dataset("base", data=y)
-    monkeypatch.setenv("TOOLWATCH_PARSE_TIMEOUT", "0.000001")
-    _one_line_refusal(path, r"slow\.h5 could not be parsed within 1e-06 s \(the HDF5 file "
-                            r"\(h5py\) parser hangs on it\)")
-    monkeypatch.delenv("TOOLWATCH_PARSE_TIMEOUT")
     assert describe(path).channels[1].n_samples == y.size
 
 
@@ -203,6 +210,6 @@ def test_library_errors_while_reading_samples_become_file_format_errors(tmp_path
             raise sf.LibsndfileError(1, "Internal psf_fseek() failed.")
 
         src.reader = broken
-        with pytest.raises(FileFormatError, match=r"cannot read samples 0:10 of channel '0' "
-                                                  r"\(LibsndfileError: .*psf_fseek"):
+        match = r"^r\.wav: cannot read samples 0:10 of channel '0' \(LibsndfileError: .*psf_fseek"
+        with pytest.raises(FileFormatError, match=match):
             rec.data(0, 10)

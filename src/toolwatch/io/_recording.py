@@ -52,6 +52,8 @@ class ChannelSource:
         ``reader(start, stop)`` returns samples ``start:stop`` as a 1-D array.
     properties : dict
         Per-channel metadata found in the file (JSON-friendly values).
+    file : str
+        Name of the file, for messages (set by :class:`Source`).
     """
 
     name: str
@@ -60,6 +62,11 @@ class ChannelSource:
     unit: str
     reader: Callable[[int, int], np.ndarray]
     properties: dict[str, Any] = field(default_factory=dict)
+    file: str = ""
+
+    @property
+    def _where(self) -> str:
+        return f"{self.file}: " if self.file else ""
 
     def read(self, start: int, stop: int) -> np.ndarray:
         """Samples ``start:stop`` as a float64 1-D array."""
@@ -69,19 +76,20 @@ class ChannelSource:
             raise
         except MemoryError as exc:
             raise FileFormatError(
-                f"cannot read samples {start}:{stop} of channel '{self.name}': not enough "
-                "memory; read a shorter range (Recording.segments reads snapshot by snapshot)"
+                f"{self._where}cannot read samples {start}:{stop} of channel '{self.name}': "
+                "not enough memory; read a shorter range (Recording.segments reads snapshot "
+                "by snapshot)"
             ) from exc
         except Exception as exc:  # noqa: BLE001 - every library failure is a bad file
             raise FileFormatError(
-                f"cannot read samples {start}:{stop} of channel '{self.name}' "
+                f"{self._where}cannot read samples {start}:{stop} of channel '{self.name}' "
                 f"({type(exc).__name__}: {one_line(exc)}); the file is truncated or corrupt"
             ) from exc
         arr = np.asarray(data, dtype=np.float64).reshape(-1)
         if arr.size != stop - start:
             raise FileFormatError(
-                f"channel '{self.name}' gave {arr.size} samples for the range {start}:{stop}; "
-                "the file is truncated or corrupt"
+                f"{self._where}channel '{self.name}' gave {arr.size} samples for the range "
+                f"{start}:{stop}; the file is truncated or corrupt"
             )
         return arr
 
@@ -120,6 +128,8 @@ class Source:
             )
         self.path = path
         self.format = format
+        for ch in channels:
+            ch.file = path.name
         self.channels = {ch.name: ch for ch in channels}
         self.metadata = dict(metadata or {})
         self._closer = closer
