@@ -160,9 +160,10 @@ def test_the_walkthrough_runs_as_written(tmp_path, monkeypatch, capsys):
     assert len(points) == 4, points
     # watch: the HDF5 round cut cut into the training snapshots, each scored
     lines = [json.loads(line) for line in outputs[
-        "watch incoming --monitor t1.monitor.json --tool T1 --once --json"].out.splitlines()]
+        "watch incoming --monitor t1.monitor.json --once --json"].out.splitlines()]
     assert [line["segment_id"] for line in lines] == [f"T1_L3_R3.h5#{k}" for k in range(4)]
     assert all(line.get("statistic") is not None for line in lines), lines
+    assert {line["tool"] for line in lines} == {"T1"}  # the monitor file's training tool
     # the same snapshots and features by both routes: the same statistics
     printed = [float(re.search(r"([-+0-9.eE]+)\s+(?:above)?\s*run \d+$", p).group(1))
                for p in points]

@@ -28,7 +28,8 @@ from toolwatch.cli._storage import _open_storage
 def watch(
     directory: Path = typer.Argument(..., help="Folder the DAQ writes segment files into."),
     monitor: Path = typer.Option(..., "--monitor", help="Trained monitor file."),
-    tool: str = typer.Option("T1", help="Tool id of the segments."),
+    tool: str = typer.Option(
+        None, help="Tool id of the segments [the monitor file's training tool, else T1]."),
     machine: str = typer.Option("local", help="Machine name."),
     operation: str = typer.Option("default", help="Operation name."),
     db: str = typer.Option(None, "--db", help="SQLAlchemy URL [default: DIR/toolwatch.db]."),
@@ -67,6 +68,7 @@ def watch(
     reading, cut, extractor_config = _watch_settings(
         monitor_text, config, extractor,
         {"length": length, "every": every, "input": input_ch, "output": output_ch, "fs": fs})
+    tool = tool or _trained_tool(monitor_text) or "T1"
     url = db or default_url(directory)
     engine, _ = watch_setup(_open_storage(url), machine, tool, operation, monitor_text,
                             extractor_config)
@@ -133,6 +135,15 @@ def _watch_settings(monitor_text: str, config: Path | None, extractor: str | Non
     if override is not None:
         _check_feature_count(monitor_text, override)
     return reading, any(k in keys for k in ("length", "every")), override
+
+
+def _trained_tool(monitor_text: str) -> str | None:
+    """The tool a monitor file was trained on (``extra.tool``), if it names one."""
+    try:
+        tool = (json.loads(monitor_text).get("extra") or {}).get("tool")
+    except (AttributeError, json.JSONDecodeError):
+        return None
+    return None if tool is None else str(tool)
 
 
 def _model_rate_hint(monitor_text: str, fs: float | None) -> float:
