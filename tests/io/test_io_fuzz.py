@@ -85,11 +85,11 @@ class _Worker:
     """One long-lived reading child for all examples, restarted after it dies."""
 
     def __init__(self):
-        self.child = _Child()
+        self.child = _Child(20.0)
 
     def ask(self, path):
         if not self.child.alive:
-            self.child = _Child()
+            self.child = _Child(20.0)
         return self.child.ask(str(path), 20.0)
 
 

@@ -9,7 +9,9 @@ machine out of memory.
 
 Outcomes: ``ok`` (read), ``refused`` (a :class:`~toolwatch.ToolwatchError`, the one line
 kept), ``crash`` (any other exception, or a refusal whose message is not one line),
-``signal`` (the child died by a signal), ``hang`` (over the time limit).
+``signal`` (the child died by a signal), ``hang`` (over the time limit). The child's
+parser guard (:mod:`toolwatch.io._guard`) gets half the time limit, so a parser that
+hangs is refused by the guard before the harness would call it a hang.
 
 Used by ``tests/io/test_io_fuzz.py`` and ``benchmarks/fuzz_readers.py``.
 """
@@ -92,9 +94,11 @@ def _worker() -> None:
 
 
 class _Child:
-    def __init__(self) -> None:
+    def __init__(self, timeout: float = TIMEOUT) -> None:
         env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                    MKL_NUM_THREADS="1", PYTHONFAULTHANDLER="0")
+        # the parser guard must give up before this harness calls the file a hang
+        env.setdefault("TOOLWATCH_PARSE_TIMEOUT", f"{timeout / 2:g}")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "toolwatch.io._fuzzrun"], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
@@ -153,7 +157,7 @@ def read_all(paths: Iterable[str | os.PathLike[str]], timeout: float = TIMEOUT
             if child is None or not child.alive:
                 if child is not None:
                     child.close()
-                child = _Child()
+                child = _Child(timeout)
             t0 = time.perf_counter()
             outcome, detail = child.ask(str(path), timeout)
             yield Outcome(str(path), outcome, detail, time.perf_counter() - t0)
