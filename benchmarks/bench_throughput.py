@@ -25,9 +25,11 @@ Start-up (``--startup``, also in the full run): whole commands in fresh interpre
 of the process and everything it waited for (``RUSAGE_CHILDREN``), median of 3:
 ``python -c "import numpy"`` (the floor), the imports of the extraction path, the same
 plus one call of a cached numba kernel (numba's own first-use cost), ``toolwatch --help``,
-and ``toolwatch extract`` on a 1-s and a 12-s recording (one snapshot a second), serial and
-with ``--workers 1``: the 12-s run minus the 1-s run over 11 is the CLI's cost per extra
-snapshot, the 1-s run minus that is the start-up.
+and ``toolwatch extract`` on a 1-s and a 12-s recording (one snapshot a second), as
+shipped (a pool of one worker process per core) and with ``--workers 1`` (extracted in
+the command's own process): the 12-s run minus the 1-s run over 11 is the CLI's cost per
+extra snapshot, the 1-s run minus that is the start-up. With the pool, the 12-s run also
+pays the second worker's warm-up, which the 1-s run (one task) does not.
 """
 
 from __future__ import annotations
@@ -277,7 +279,8 @@ def startup(folder: Path) -> dict[str, Any]:
         "toolwatch_help": _child_cpu([*cli, "--help"]),
     }
     for workers in (None, 1):
-        key = "serial" if workers is None else f"workers_{workers}"
+        # no --workers: a pool of one process per core; --workers 1: this process, serially
+        key = "default_pool" if workers is None else "workers_1_in_process"
         runs = {}
         for seconds, path in files.items():
             cmd = [*cli, "extract", str(path), "-o", str(folder / f"st{seconds}.parquet"),
