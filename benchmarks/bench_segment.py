@@ -247,8 +247,30 @@ def main(quick: bool = False) -> dict[str, Any]:
     }
 
 
+def latency_only(n: int = 40) -> dict[str, Any]:
+    """Latency and the timed stage breakdown only (no cProfile pass, no peer): the figures
+    to compare two versions of the code run one after the other on a shared machine."""
+    one_core()
+    import sys
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _signals import FS, segment
+    from toolwatch.features import NofrfExtractor
+
+    warnings.simplefilter("ignore")
+    segments = [segment(seed) for seed in range(n)]
+    extractor = NofrfExtractor()
+    for u, y in segments[:2]:
+        extractor.extract(u, y, FS)
+    return {"latency": latency(extractor, segments, FS),
+            "timed_breakdown": timed_breakdown(extractor, segments, FS)}
+
+
 if __name__ == "__main__":
     import json
     import sys
 
-    print(json.dumps(main(quick="--quick" in sys.argv), indent=2))
+    if "--latency" in sys.argv:
+        print(json.dumps(latency_only(6 if "--quick" in sys.argv else 40), indent=2))
+    else:
+        print(json.dumps(main(quick="--quick" in sys.argv), indent=2))
