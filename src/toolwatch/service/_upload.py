@@ -148,9 +148,9 @@ def npy_header(payload: bytes) -> tuple[np.dtype, bool, tuple[int, ...], int]:
         elif version == (2, 0):
             shape, fortran, dtype = np.lib.format.read_array_header_2_0(buf)
         else:
-            raise FileFormatError(f".npy format version {version[0]}.{version[1]} is not "
-                                  "accepted; send np.save output of a float array "
-                                  "(version 1.0 or 2.0)")
+            raise FileFormatError(f"the .npy upload cannot be read: format version "
+                                  f"{version[0]}.{version[1]} (accepted: 1.0, 2.0); send "
+                                  "np.save output of a float array")
     except ToolwatchError:
         raise
     except Exception as exc:  # a hostile header: tokenize, literal_eval, dtype errors
