@@ -22,7 +22,7 @@ class BlasCap(WorkerPlugin):
         self._limit: Any = None
 
     def setup(self, worker: Any) -> None:
-        from toolwatch.parallel import resolve_blas_threads
+        from toolwatch._blas import resolve_blas_threads
 
         cap = resolve_blas_threads(self.n)  # "auto": against the worker's environment
         if cap is None:
