@@ -197,6 +197,17 @@ def test_a_deeply_nested_monitor_file_is_refused(api):
     _one_error(r, 422, "the monitor file is nested too deeply")
 
 
+def test_nul_characters_in_json_strings_are_422(api):
+    """PostgreSQL's text and JSON columns refuse NUL: refused before anything is stored."""
+    r = api.put("/api/v1/machines/M1/operations/op2", content=(
+        '{"extractor": {"kind": "signal_stats"}, "wear": {"a\\u0000": 1}}'),
+        headers={"content-type": "application/json"})
+    _one_error(r, 422, "NUL characters")
+    r = api.post("/api/v1/machines/M1/features", json={
+        "tool": "T1", "operation": "op1", "segment_id": "n\x00", "features": [1.0]})
+    _one_error(r, 422, "NUL characters")
+
+
 def test_load_json_limits():
     assert load_json(b'{"a": [1, 2.5, {"b": null}]}') == {"a": [1, 2.5, {"b": None}]}
     with pytest.raises(ToolwatchError, match="is not JSON"):

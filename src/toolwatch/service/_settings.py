@@ -73,12 +73,21 @@ def _int(text: str) -> int:
 
 
 def json_depth(value: Any) -> int:
-    """Nesting depth of a parsed JSON value (a scalar is 0), without recursion."""
+    """Nesting depth of a parsed JSON value (a scalar is 0), without recursion.
+
+    Raises :class:`DataError` on a string (key or value) holding a NUL character, which
+    PostgreSQL's text and JSON columns refuse.
+    """
     deepest = 0
     stack: list[tuple[Any, int]] = [(value, 0)]
     while stack:
         item, depth = stack.pop()
+        if isinstance(item, str):
+            if "\x00" in item:
+                raise DataError("JSON strings may not hold NUL characters (\\u0000)")
+            continue
         if isinstance(item, dict):
+            stack.extend((key, depth + 1) for key in item)
             children: Any = item.values()
         elif isinstance(item, list):
             children = item
@@ -108,7 +117,11 @@ def load_json(data: bytes | str, what: str = "the request body",
     except (json.JSONDecodeError, ValueError) as exc:
         raise ToolwatchError(f"{what} is not JSON ({' '.join(str(exc).split())[:200]})"
                              ) from None
-    if json_depth(value) > max_depth:
+    try:
+        deepest = json_depth(value)
+    except DataError as exc:
+        raise DataError(f"{what}: {exc}") from None
+    if deepest > max_depth:
         raise DataError(f"{what} is nested too deeply; at most {max_depth} levels of "
                         "objects and lists")
     return value
