@@ -262,3 +262,17 @@ def test_python_warnings_are_logged_as_one_line_each():
     assert entries[0]["level"] == "WARNING" and entries[0]["logger"] == "py.warnings"
     assert entries[0]["message"].endswith("UserWarning: the teach-in is short")
     assert "RuntimeWarning: overflow" in entries[1]["message"]
+
+
+def test_an_open_event_stream_ends_when_its_token_is_revoked(service, monkeypatch):
+    import toolwatch.service._app as app_module
+
+    monkeypatch.setattr(app_module, "STREAM_RECHECK_S", 0.2)
+    token = service.tokens["read"]
+    with service.stream("GET", "/api/v1/events", params={"access_token": token}) as r:
+        lines = r.iter_lines()
+        assert next(lines) == ": connected"
+        entry = next(e for e in list_tokens(service.storage) if e["role"] == "read")
+        revoke_token(service.storage, str(entry["id"]))
+        rest = list(lines)  # the server ends the stream
+    assert "event: revoked" in rest

@@ -37,7 +37,7 @@ from toolwatch.service._middleware import ServiceMiddleware
 from toolwatch.service._notify import EventFeed, EventHub, MqttNotifier, WebhookNotifier
 from toolwatch.service._operator import operator_router
 from toolwatch.service._results import Conflict, NotFound
-from toolwatch.service._security import bearer
+from toolwatch.service._security import bearer, query_token
 from toolwatch.service._settings import check_operation, load_json
 from toolwatch.service._storage import Storage
 from toolwatch.service._upload import (
@@ -51,6 +51,9 @@ from toolwatch.service._upload import (
 logger = logging.getLogger(__name__)
 
 API = "/api/v1"
+
+#: How often an open event stream checks its token again under read authentication (s).
+STREAM_RECHECK_S = 30.0
 
 
 @dataclass
@@ -395,15 +398,31 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
     @app.get(f"{API}/events")
     async def events(request: Request) -> StreamingResponse:
         """Server-Sent Events: every result, alarm, life change and wear entry, of every
-        replica sharing the database."""
+        replica sharing the database. With read authentication the stream's token is
+        checked again every :data:`STREAM_RECHECK_S` seconds: a revoked token ends it
+        (a last ``revoked`` event)."""
         subscription = hub.subscribe()
+        token = bearer(request.headers.get("authorization")) or query_token(
+            request.url.query.encode("latin-1", "replace"))
+
+        async def revoked() -> bool:
+            if not config.read_auth:
+                return False
+            return await asyncio.to_thread(token_scope, engine.storage, token) is None
 
         async def stream() -> AsyncIterator[str]:
+            checked = time.monotonic()
             try:
                 yield ": connected\n\n"
                 while not await request.is_disconnected():
+                    if time.monotonic() - checked >= STREAM_RECHECK_S:
+                        checked = time.monotonic()
+                        if await revoked():
+                            yield "event: revoked\ndata: {}\n\n"
+                            return
                     try:
-                        event = await asyncio.wait_for(subscription[1].get(), timeout=10.0)
+                        event = await asyncio.wait_for(
+                            subscription[1].get(), timeout=min(10.0, STREAM_RECHECK_S))
                     except TimeoutError:
                         yield ": keep-alive\n\n"
                         continue
