@@ -213,3 +213,43 @@ def test_library_errors_while_reading_samples_become_file_format_errors(tmp_path
         match = r"^r\.wav: cannot read samples 0:10 of channel '0' \(LibsndfileError: .*psf_fseek"
         with pytest.raises(FileFormatError, match=match):
             rec.data(0, 10)
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_hanging_parser_does_not_outlive_a_killed_caller(tmp_path):
+    """A caller killed while the guard's worker hangs leaves no orphan: the worker ends
+    itself 2 s after the time limit (a 10^5-file fuzz run had left five spinning)."""
+    import os
+    import signal
+    import time
+
+    fifo = tmp_path / "never.h5"
+    os.mkfifo(fifo)
+    env = dict(os.environ, TOOLWATCH_PARSE_TIMEOUT="2")
+    caller = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from toolwatch.io import read; read(sys.argv[1])",
+         str(fifo)], env=env)
+    children = f"/proc/{caller.pid}/task/{caller.pid}/children"
+    worker, deadline = None, time.monotonic() + 60
+    while worker is None and time.monotonic() < deadline:
+        with open(children) as fh:
+            pids = fh.read().split()
+        worker = int(pids[0]) if pids else None
+        time.sleep(0.05)
+    assert worker is not None, "the guard's worker did not start"
+    time.sleep(0.5)  # the worker is now blocked opening the pipe
+    os.kill(caller.pid, signal.SIGKILL)
+    caller.wait()
+    t0 = time.monotonic()
+    assert _alive(worker)  # orphaned, still blocked: what the backstop is for
+    while _alive(worker) and time.monotonic() - t0 < 30:
+        time.sleep(0.1)
+    assert not _alive(worker)
+    assert time.monotonic() - t0 < 10

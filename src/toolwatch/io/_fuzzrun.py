@@ -72,6 +72,19 @@ def _classify(path: Path) -> tuple[str, str]:
     return "ok", ""
 
 
+def _die_with_parent() -> None:
+    """Linux: be killed when the harness dies (prctl PR_SET_PDEATHSIG), no orphans."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    parent = os.getppid()
+    ctypes.CDLL(None).prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the harness died before prctl took effect
+        os._exit(1)
+
+
 def _worker() -> None:
     import logging
     import resource
@@ -79,6 +92,7 @@ def _worker() -> None:
 
     limit = int(os.environ.get("TOOLWATCH_FUZZ_MEMORY", MEMORY_LIMIT))
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    _die_with_parent()
     logging.disable(logging.CRITICAL)
     warnings.simplefilter("ignore")
     import toolwatch.io  # noqa: F401 - import before answering, so the first file is timed fairly

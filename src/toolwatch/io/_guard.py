@@ -18,7 +18,9 @@ Operations
 
 Limits: ``TOOLWATCH_PARSE_TIMEOUT`` (seconds, default 30 plus one second per 20 MB of
 file) and ``TOOLWATCH_PARSE_MEMORY`` (bytes, default the larger of 4 GiB and 16 times the
-file size).
+file size). The caller kills the worker at the time limit; the worker also ends itself
+(``SIGALRM``) 2 s after it, so a hanging parse cannot outlive a caller that was killed.
+An idle worker ends when its caller closes the pipe or exits.
 """
 
 from __future__ import annotations
@@ -125,7 +127,7 @@ def run(op: str, path: Path, **options: Any) -> dict[str, Any]:
     A :class:`FileFormatError` raised in the worker is raised here with the same message.
     """
     timeout, memory = _timeout(path), _memory(path)
-    request = {"op": op, "path": str(path), **options}
+    request = {"op": op, "path": str(path), "timeout": timeout, **options}
     with _LOCK:
         worker: _Worker | None = _STATE["worker"]
         if worker is None or not worker.alive() or worker.memory < memory:
@@ -250,7 +252,9 @@ def _do_dry_run(request: dict[str, Any]) -> dict[str, Any]:
 
 def _serve() -> None:
     import logging
+    import math
     import resource
+    import signal
     import warnings
 
     memory = int(os.environ.get("TOOLWATCH_GUARD_MEMORY", 4 << 30))
@@ -264,10 +268,14 @@ def _serve() -> None:
     os.dup2(2, 1)  # anything a library prints goes to stderr, not into the answers
     for line in sys.stdin:
         request = json.loads(line)
+        # Backstop if the caller is gone (killed while this parse hangs): SIGALRM's
+        # default action ends this process even inside a C call that holds the GIL.
+        signal.alarm(math.ceil(float(request.get("timeout", 60.0))) + 2)
         if request["op"] == "loadmat":
             answer = _do_loadmat(request)
         else:
             answer = _do_dry_run(request)
+        signal.alarm(0)
         answers.write(json.dumps(answer) + "\n")
         answers.flush()
 
