@@ -196,3 +196,14 @@ def test_info_json_is_strict_json(tmp_path, capsys):
     rms = [c["rms"] for c in doc["channels"]]
     # either finite (an RMS that does not overflow) or null and listed: never Infinity
     assert all(r is not None for r in rms) or doc.get("nonfinite_as_null"), doc
+
+
+def test_info_says_what_the_extract_defaults_make_of_the_rate(tmp_path, capsys):
+    slow = _csv(tmp_path / "slow.csv", *_noise(2500), 250.0)
+    fast = _csv(tmp_path / "fast.csv", *_noise(20_000), 10_000.0)
+    assert main(["info", str(slow)]) == 0
+    assert ("extract defaults: model rate 250 Hz; the paper's band 167-177 Hz (orders 1-3) "
+            "does not fit: give --band F1 F2 with 3 x F2 < 100 Hz") in capsys.readouterr().out
+    assert main(["info", str(fast)]) == 0
+    assert "model rate 2560 Hz; the paper's band 167-177 Hz (orders 1-3) fits" in \
+        capsys.readouterr().out

@@ -73,11 +73,32 @@ def info(
             typer.echo(f"  {c.name}{role}: {c.n_samples} samples ({rate}), unit "
                        f"{c.unit or '-'}; {stats}; NaN {c.nan_count}, Inf {c.inf_count}, "
                        f"at rails {100 * c.clipped_fraction:.3g}%")
+        rates = [c.fs for c in summary.channels if c.fs]
+        if rates:
+            typer.echo(_defaults_line(min(rates)))
         refused = summary.input is not None and bool(summary.problems)  # one error line
         for problem in () if refused else (p for c in summary.channels for p in c.problems):
             typer.echo(f"warning: {problem}", err=True)
     summary.raise_for_problems()
 
+
+
+def _defaults_line(fs: float) -> str:
+    """What `extract` would do with this rate by default: the model rate, the band fit."""
+    from toolwatch.extract import ExtractConfig, model_rate_for
+    from toolwatch.extract._config import BAND_FRACTION
+
+    cfg = ExtractConfig()
+    try:
+        rate = model_rate_for(fs)
+    except ToolwatchError as exc:
+        return f"extract defaults: {exc}"
+    limit = BAND_FRACTION * rate
+    band = f"{cfg.band[0]:g}-{cfg.band[1]:g} Hz (orders 1-{cfg.orders})"
+    fit = (f"fits (order {cfg.orders} ends at {cfg.orders * cfg.band[1]:g} Hz < "
+           f"{limit:g} Hz)" if cfg.orders * cfg.band[1] < limit else
+           f"does not fit: give --band F1 F2 with {cfg.orders} x F2 < {limit:g} Hz")
+    return f"extract defaults: model rate {rate:g} Hz; the paper's band {band} {fit}"
 
 
 @app.command()
