@@ -276,3 +276,11 @@ def test_an_open_event_stream_ends_when_its_token_is_revoked(service, monkeypatc
         revoke_token(service.storage, str(entry["id"]))
         rest = list(lines)  # the server ends the stream
     assert "event: revoked" in rest
+
+
+def test_a_huge_log_message_is_cut():
+    from toolwatch.service._logs import MAX_MESSAGE
+
+    line = OneLineFormatter("json").format(_record(logging.WARNING, "b'" + "\\xec" * 50_000))
+    message = json.loads(line)["message"]
+    assert len(message) < MAX_MESSAGE + 60 and message.endswith("more characters)")

@@ -1,8 +1,9 @@
 """Structured one-line logs of the service: one JSON object (or one text line) per record.
 
-Every record is one line, whatever it carries: a multi-line message is joined, a Python
-warning (``logging.captureWarnings``) keeps its first line (category, message and where),
-and an exception attached to a record below ERROR is reduced to ``Type: message``. Only
+Every record is one line, whatever it carries: a multi-line message is joined and cut at
+:data:`MAX_MESSAGE` characters (a reader library may log a whole damaged header), a
+Python warning (``logging.captureWarnings``) keeps its first line (category, message and
+where), and an exception attached to a record below ERROR is reduced to ``Type: message``. Only
 an ERROR or worse keeps the traceback, as one escaped JSON string (``"traceback"``) or,
 in the text format, with its line breaks written as ``\\n``.
 
@@ -35,6 +36,16 @@ def _one_line(text: str) -> str:
     if joined.isprintable():
         return joined
     return "".join(c if c.isprintable() else f"\\x{ord(c):02x}" for c in joined)
+
+
+#: Longest message a record keeps (a library may log a whole hostile header).
+MAX_MESSAGE = 2000
+
+
+def _clip(text: str) -> str:
+    if len(text) <= MAX_MESSAGE:
+        return text
+    return f"{text[:MAX_MESSAGE]}... ({len(text) - MAX_MESSAGE} more characters)"
 
 
 def _exc_summary(exc: BaseException) -> str:
@@ -71,7 +82,7 @@ class OneLineFormatter(logging.Formatter):
                     + f".{int(record.msecs):03d}Z",
             "level": record.levelname,
             "logger": record.name,
-            "message": _one_line(message),
+            "message": _clip(_one_line(message)),
         }
         for name in FIELDS:
             value = record.__dict__.get(name)
