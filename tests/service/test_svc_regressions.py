@@ -334,3 +334,29 @@ def test_an_impossible_sampling_rate_is_422(api, fs):
     assert r.status_code == 422, r.text
     assert r.headers["connection"] == "close"
     assert "fs must be" in r.json()["detail"] or "finite" in r.json()["detail"]
+
+
+def test_samples_that_overflow_the_features_are_422(api):
+    """Samples near 1e300 passed the signal checks and gave Inf/NaN features (a 500 on
+    PostgreSQL, whose JSON refuses them)."""
+    arr = segment(np.random.default_rng(3)) * 1e300
+    _one_error(_post(api, npy_bytes(arr), "huge"), 422, "above the limit of 1e+12")
+    assert _rows(api, segments) == 0
+
+
+@pytest.mark.parametrize("target", ["/api/v1/machines/M1/tools/%00/history",
+                                    "/api/v1/machines/M1/tools/T1/features?operation=a%00",
+                                    "/api/v1/alarms?machine=a%00b"])
+def test_a_nul_character_in_a_read_is_400(api, target):
+    """PostgreSQL refuses NUL in every text comparison: these reads were 500s there."""
+    _one_error(api.get(target), 400, "NUL character")
+
+
+def test_a_value_the_database_refuses_is_422(api, monkeypatch):
+    from sqlalchemy.exc import DataError as DatabaseDataError
+
+    def refused(*_args, **_kwargs):
+        raise DatabaseDataError("INSERT", {}, Exception("invalid input syntax for type json"))
+
+    monkeypatch.setattr(api.app.state.engine, "overview", refused)
+    _one_error(api.get("/api/v1/machines"), 422, "the database refused a value")

@@ -13,7 +13,8 @@ In order, for each HTTP request:
    every answer, and ``Connection: close`` on every error answer (status >= 400), so a
    client never reuses a connection the server is about to drop.
 4. **Last resort** - an exception no handler knew becomes one logged line and a JSON 500
-   (503 when the database is unreachable), never a traceback in the server log.
+   (503 when the database is unreachable, 422 when it refuses a value), never a
+   traceback in the server log. A path or query with a NUL character is 400 first.
 5. **Accounting** - the request's metrics (:class:`ServiceMetrics`) and one access-log
    line: method, path, redacted query, status, duration, machine, client; never a token.
 """
@@ -70,6 +71,16 @@ def _is_json_body(scope: Scope) -> bool:
     return main == "application/json" or main.endswith("+json")
 
 
+def _nul_in_target(scope: Scope) -> Responder | None:
+    """A 400 answer for a path or query holding a NUL character (PostgreSQL refuses it in
+    every text comparison: a read with one was a 500)."""
+    query = scope.get("query_string", b"")
+    if "\x00" in scope["path"] or b"\x00" in query or b"%00" in query:
+        return _error(400, "the request's path or query holds a NUL character; names are "
+                           "1-128 printable characters")
+    return None
+
+
 class ServiceMiddleware:
     """Wrap the FastAPI app with the checks and the accounting listed above.
 
@@ -124,7 +135,7 @@ class ServiceMiddleware:
         if queued:
             self.metrics.queue.inc()
         try:
-            rejection = await self._admit(scope)
+            rejection = _nul_in_target(scope) or await self._admit(scope)
             if rejection is None and _is_json_body(scope):
                 receive, rejection = await self._guard_json(scope, receive)
             elif rejection is None and method in ("POST", "PUT", "PATCH"):
@@ -222,9 +233,15 @@ class ServiceMiddleware:
 
     async def _last_resort(self, exc: Exception, scope: Scope, receive: Receive, send: Send,
                            state: dict[str, Any]) -> None:
+        from sqlalchemy.exc import DataError as DatabaseDataError
         from sqlalchemy.exc import OperationalError
 
-        if isinstance(exc, OperationalError):
+        if isinstance(exc, DatabaseDataError):  # a value the database cannot store
+            status, detail = 422, ("the database refused a value of this request (out of "
+                                   "range or not representable); check the values sent")
+            logger.warning("database refused a value in %s %s: %s", scope["method"],
+                           scope["path"][:200], " ".join(str(exc.orig).split())[:300])
+        elif isinstance(exc, OperationalError):
             status, detail = 503, ("the database is unavailable or busy; retry in a few "
                                    "seconds")
             logger.error("database error in %s %s: %s", scope["method"], scope["path"][:200],

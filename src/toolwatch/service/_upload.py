@@ -44,6 +44,9 @@ class UploadLimits:
     max_fs : float
         Highest accepted sampling rate in Hz (default 10 MHz, far above a vibration DAQ's;
         a rate of 1e300 Hz made the NOFRF decimation ask for an impossible filter).
+    max_amplitude : float
+        Largest accepted sample magnitude (default 1e12, beyond any accelerometer's range:
+        samples near 1e300 overflowed the features to Inf/NaN).
     """
 
     max_bytes: int = 16 * 2**20
@@ -51,6 +54,7 @@ class UploadLimits:
     min_samples: int = 64
     max_features: int = 4096
     max_fs: float = 1e7
+    max_amplitude: float = 1e12
 
 
 @dataclass(frozen=True)
@@ -130,6 +134,10 @@ def parse_segment(
         raise DataError(f"fs must be a positive number of Hz up to {limits.max_fs:g}, got "
                         f"{fs}")
     u, y = check_signal_pair(u, y, ("input", "output"), min_samples=limits.min_samples)
+    peak = max(float(np.max(np.abs(u))), float(np.max(np.abs(y))))
+    if peak > limits.max_amplitude:
+        raise DataError(f"segment samples reach {peak:.3g}, above the limit of "
+                        f"{limits.max_amplitude:g}; send the signals in physical units")
     return SegmentData(u=u, y=y, fs=float(fs), digest=segment_digest(u, y, fs))
 
 
