@@ -65,7 +65,7 @@ def test_a_service_without_opcua_answers_an_empty_status():
 def test_bad_cnc_settings_are_one_line(engine):
     assert parse_operations(["O1000=rough", "O2000=finish"]) == {"O1000": "rough",
                                                                  "O2000": "finish"}
-    with pytest.raises(ToolwatchError, match="--cnc-operation must be PROGRAM=OPERATION"):
+    with pytest.raises(ToolwatchError, match="--cnc-program-operation must be PROGRAM="):
         parse_operations(["O1000"])
     twice = [CncSettings("opc.tcp://a:4840", "M1", "ns=2;s=T")] * 2
     with pytest.raises(ToolwatchError, match="one CNC per machine"):

@@ -18,7 +18,7 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 
-from toolwatch._errors import ToolwatchError
+from toolwatch._errors import DataError, ToolwatchError
 from toolwatch.service._opcua_client import CncClient
 
 logger = logging.getLogger(__name__)
@@ -41,12 +41,13 @@ class CncSettings:
 
 
 def parse_operations(items: Sequence[str]) -> dict[str, str]:
-    """``PROGRAM=OPERATION`` items (``serve --cnc-operation``) as a mapping."""
+    """``PROGRAM=OPERATION`` items (``serve --cnc-program-operation``) as a mapping."""
     out: dict[str, str] = {}
     for item in items:
         program, sep, operation = item.partition("=")
         if not sep or not program or not operation:
-            raise ToolwatchError(f"--cnc-operation must be PROGRAM=OPERATION, got {item!r}")
+            raise ToolwatchError(f"--cnc-program-operation must be PROGRAM=OPERATION, got "
+                                 f"{item!r}")
         out[program] = operation
     return out
 
@@ -115,7 +116,7 @@ class OpcUaService:
 
         Raises
         ------
-        ToolwatchError
+        DataError
             No tool posted and none known from a CNC (no CNC configured for the
             machine, or it has not reported a tool yet: disconnected, empty spindle).
         """
@@ -124,8 +125,8 @@ class OpcUaService:
             if ctx is None or ctx.tool is None:
                 why = "no CNC is followed for it (serve --cnc-opcua)" if ctx is None else \
                     f"its CNC reports no active tool (connection {self._state(machine)})"
-                raise ToolwatchError(f"the post names no tool and {why}; add ?tool=... for "
-                                     f"machine {machine!r}")
+                raise DataError(f"the post names no tool and {why}; add ?tool=... for "
+                                f"machine {machine!r}")
             tool = ctx.tool
             if operation is None:
                 operation = ctx.operation
