@@ -68,8 +68,9 @@ def check_query_columns(meta: pd.DataFrame, where: str, option: str = "--train-w
         if name not in columns:
             near = difflib.get_close_matches(name, columns, n=1, cutoff=0.6)
             hint = f"did you mean {near[0]!r}? " if near else ""
-            raise DataError(f"{option} {where!r} uses {name!r}, which is not a column of "
-                            f"{table}; {hint}its columns: {', '.join(columns)}")
+            raise DataError(f"cannot evaluate where-expression {where!r} ({option}): "
+                            f"{name!r} is not a column of {table}; {hint}use the columns "
+                            f"{', '.join(columns)}")
         if bool(meta[name].isna().all()):
             raise DataError(f"{option} {where!r} uses the column {name!r}, which is empty "
                             f"in {table} (no recording gave its {name}); fill it when "
