@@ -147,3 +147,40 @@ def test_random_json_bodies_never_get_a_500(shared, body, route):
     method = shared.put if route == "operations" else shared.post
     r = method(path, content=text, headers={"content-type": "application/json"})
     _check_answer(r, f"{route} {text[:120]}")
+
+
+def test_fuzzed_posts_and_reads_never_get_a_500_on_postgresql(pg_url):
+    """PostgreSQL refuses what SQLite stores (NUL in text, Inf/NaN in JSON): the corpus
+    once more on it, smaller, with reads whose names hold NUL and control characters."""
+    storage = Storage(pg_url)
+    token = issue_token(storage, "M1")
+    rng = np.random.default_rng(31)
+    try:
+        with TestClient(create_app(ServiceConfig(database=pg_url))) as c:
+            c.headers["Authorization"] = f"Bearer {token}"
+            assert c.put("/api/v1/machines/M1/operations/op", json=SETTINGS).status_code == 200
+            acknowledged = set()
+            for i, (name, body) in enumerate([*corpus("npy", 60, seed=41),
+                                              *corpus("tdms", 20, seed=42), *seeds("npy")]):
+                r = c.post("/api/v1/machines/M1/segments", content=body,
+                           params={"tool": "T1", "operation": "op", "segment_id": f"p{i}",
+                                   "fs": FS})
+                _check_answer(r, name)
+                if r.status_code == 200:
+                    acknowledged.add(f"p{i}")
+            settings_body = json.dumps(SETTINGS).encode()
+            for _ in range(40):
+                body = mutate(settings_body, rng)
+                r = c.put("/api/v1/machines/M1/operations/fz", content=body,
+                          headers={"content-type": "application/json"})
+                _check_answer(r, f"settings {body[:80]!r}")
+            for target in ("/api/v1/machines/M1/tools/%00/history",
+                           "/api/v1/machines/M1/tools/a%1Bb/features",
+                           "/api/v1/alarms?machine=a%00b", "/api/v1/machines/%00/tools/T1/history"):
+                _check_answer(c.get(target), target)
+            r = c.post("/api/v1/machines/M1/features", json={
+                "tool": "T1", "operation": "op", "segment_id": "nul\u0000", "features": [1.0]})
+            _check_answer(r, "NUL segment id")
+        assert _n_stored(storage) == len(acknowledged) >= len(seeds("npy")) - 1
+    finally:
+        storage.dispose()
