@@ -19,6 +19,8 @@ from toolwatch.service._opcua_service import (
     parse_operations,
 )
 
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
 
 def app_with(service: OpcUaService) -> FastAPI:
     @asynccontextmanager
@@ -145,3 +147,38 @@ def test_a_tool_change_is_a_new_tool_number_or_a_new_identity(engine):
     assert observed(ident, readings) == ["1"]
     assert (ident.context.tool, ident.context.operation, ident.context.program) == \
         ("2", "O2", "O2")
+
+
+def test_with_replicas_the_server_takes_the_databases_events(engine):
+    """Another replica scores; the server, fed from EventFeed, publishes its segments."""
+    from svc_helpers import MONITOR, STATS, feature_stream
+
+    from toolwatch.service import MonitoringEngine, issue_token
+    from toolwatch.service._notify import EventFeed
+    from toolwatch.service._opcua_server import OpcUaServer
+    from toolwatch.service._upload import features_digest
+
+    issue_token(engine.storage, "M1")
+    engine.configure_operation("M1", "op", STATS, MONITOR, teach_in_segments=60)
+    other = MonitoringEngine(engine.storage)  # a replica on the same database
+    X = feature_stream(11, 60, 40, shift_at=5, drift=0.3)
+
+    async def scenario():
+        server = OpcUaServer(engine, f"opc.tcp://127.0.0.1:{free_port()}/toolwatch/")
+        await server.start()
+        feed = EventFeed(engine.storage)
+        try:
+            results = [other.score_features("M1", "T1", "op", f"s{i}", x, features_digest(x),
+                                            at=float(i)) for i, x in enumerate(X)]
+            for event in feed.poll():
+                server(event)
+            await server.flush()
+            return results, server.state("M1", "T1")
+        finally:
+            await server.stop()
+
+    results, state = asyncio.run(scenario())
+    onset = next(r for r in results if r.alarm)
+    assert (state["State"], state["OpenAlarms"], state["Seq"]) == ("alarm", 1, len(X))
+    assert state["Statistic"] == results[-1].statistic
+    assert state["LastAlarm"]["SegmentId"] == onset.segment_id

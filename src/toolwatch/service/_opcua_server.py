@@ -214,6 +214,7 @@ class OpcUaServer:
         """Wait until the events handed over so far are published with their states."""
         if self._queue is None:
             return
+        await asyncio.sleep(0)  # events handed over from this thread are queued by now
         await self._queue.join()
         while (self._touched or self._refreshing) and self._task is not None \
                 and not self._task.done():
