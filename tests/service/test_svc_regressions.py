@@ -219,7 +219,7 @@ def test_load_json_limits():
 
 
 # ---------------------------------------------------------------- names
-@pytest.mark.parametrize("tool", ["x" * 300, "a%1Bb", "a%00b", "%E2%80%AEevil"])
+@pytest.mark.parametrize("tool", ["x" * 300, "a%1Bb", "%7F", "%E2%80%AEevil"])
 def test_wear_and_change_refuse_bad_tool_names(api, tool):
     r = api.post(f"/api/v1/machines/M1/tools/{tool}/wear", json={"vb_um": 12.0})
     _one_error(r, 400, "is not a valid name")
@@ -347,9 +347,11 @@ def test_samples_that_overflow_the_features_are_422(api):
 @pytest.mark.parametrize("target", ["/api/v1/machines/M1/tools/%00/history",
                                     "/api/v1/machines/M1/tools/T1/features?operation=a%00",
                                     "/api/v1/alarms?machine=a%00b"])
-def test_a_nul_character_in_a_read_is_400(api, target):
+def test_a_nul_character_in_a_request_is_400(api, target):
     """PostgreSQL refuses NUL in every text comparison: these reads were 500s there."""
     _one_error(api.get(target), 400, "NUL character")
+    _one_error(api.post("/api/v1/machines/M1/tools/a%00b/wear", json={"vb_um": 1.0}), 400,
+               "NUL character")
 
 
 def test_a_value_the_database_refuses_is_422(api, monkeypatch):
