@@ -298,8 +298,8 @@ def search_lambda(
     (both ends included), a whole generation goes to the objective in one call, which
     solves all its ridge problems from one SVD (``O(M0²)`` per λ), finds all AR
     poles in one batched eigenvalue call and runs all free runs in one compiled loop that
-    scores each run as it goes and stops it once unbounded. No polishing; the best ``x``
-    is evaluated once more, exactly, for the result. The evolution is
+    scores each run as it goes and stops it once unbounded. No polishing; the result is
+    the figures of the best ``x`` as the evolution evaluated it. The evolution is
     ``scipy.optimize.differential_evolution(..., seed=seed, polish=False,
     vectorized=True, updating="deferred")`` step for step, random draws included
     (:func:`toolwatch.narx._evolution.evolve_1d`, which skips SciPy's set-up and
@@ -357,7 +357,8 @@ def _search(
     scored = y_val[lag:]
     denom = float(np.sum((scored - scored.mean()) ** 2)) or 1.0
     limit = bound_factor * float(np.max(np.abs(y_val)))
-    tried: list[tuple[np.ndarray, np.ndarray]] = []  # (x, margin) of every evaluation
+    # every evaluation: x, objective, margin, boundedness, NMSE, parameters
+    tried: list[tuple[np.ndarray, ...]] = []
 
     def evaluate(xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           np.ndarray]:
@@ -374,7 +375,7 @@ def _search(
         penalty = np.where(infeasible, 10.0 + 100.0 * np.maximum(0.0, min_margin - margin)
                            + np.where(bounded, 0.0, 10.0), 0.0)
         obj = np.minimum(nmse, 10.0) + penalty
-        tried.append((xs, margin))
+        tried.append((xs, obj, margin, bounded, nmse, coef))
         return obj, margin, bounded, nmse, coef
 
     res = evolve_1d(  # scipy.optimize.differential_evolution's steps, without its set-up
@@ -383,19 +384,26 @@ def _search(
         init=np.linspace(math.log10(lo), math.log10(hi), max(popsize, 5)),
     )
     x_best = res.x
-    n_tried = len(np.unique(np.concatenate([x for x, _ in tried])))
-    obj_a, margin_a, bounded_a, nmse_a, coef_a = evaluate(np.array([x_best]))  # exact, final
-    obj, margin, bounded, nmse = (float(obj_a[0]), float(margin_a[0]), bool(bounded_a[0]),
-                                  float(nmse_a[0]))
+    n_tried = len(np.unique(np.concatenate([t[0] for t in tried])))
+    # the best x is one the evolution evaluated: its figures are taken, not recomputed
+    found = next(((t, int(np.flatnonzero(t[0] == x_best)[0])) for t in tried
+                  if np.any(t[0] == x_best)), None)
+    if found is None:  # pragma: no cover - the evolution returns an evaluated member
+        found = (evaluate(np.array([x_best])), 0)
+        found = ((np.array([x_best]), *found[0]), 0)
+    (_, obj_a, margin_a, bounded_a, nmse_a, coef_a), at = found
+    obj, margin, bounded, nmse = (float(obj_a[at]), float(margin_a[at]), bool(bounded_a[at]),
+                                  float(nmse_a[at]))
+    best_coef = np.array(coef_a[at])
     feasible = margin >= min_margin and bounded
     if not feasible:
-        best_margin = float(max(m.max() for _, m in tried))
+        best_margin = float(max(t[2].max() for t in tried))
         raise ModelError(
             f"no λ in [{lo:g}, {hi:g}]·σ_max² gives a stable, bounded model: the best "
             f"stability margin reached was {best_margin:.3g} (need >= {min_margin:g}); "
             "lower ny or max_terms, or widen the λ range"
         )
-    return LambdaSearch(lam=10.0 ** x_best * svd.smax2, coef=coef_a[0], objective=obj,
+    return LambdaSearch(lam=10.0 ** x_best * svd.smax2, coef=best_coef, objective=obj,
                         margin=margin, bounded=bounded, nmse=nmse, evaluations=n_tried,
                         feasible=feasible)
 

@@ -115,14 +115,14 @@ def evolve_1d(
     def scaled(p: np.ndarray) -> np.ndarray:
         return mid + (p - 0.5) * span
 
-    energies = np.asarray(func(scaled(pop)), dtype=float).reshape(-1)
+    energies = np.array(func(scaled(pop)), dtype=float).reshape(-1)  # a copy: sorted in place
     calls = 1
     _promote(pop, energies)
     generations = 0
     for _ in range(maxiter):
         generations += 1
         if np.all(np.isinf(energies)):  # as SciPy: an all-infinite start is evaluated again
-            energies = np.asarray(func(scaled(pop)), dtype=float).reshape(-1)
+            energies = np.array(func(scaled(pop)), dtype=float).reshape(-1)
             calls += 1
             _promote(pop, energies)
         weight = rng.uniform(mutation[0], mutation[1])
@@ -141,7 +141,7 @@ def evolve_1d(
         outside = (trial > 1) | (trial < 0)
         if n_out := int(np.count_nonzero(outside)):
             trial[outside] = rng.uniform(size=n_out)
-        trial_energies = np.asarray(func(scaled(trial)), dtype=float).reshape(-1)
+        trial_energies = np.array(func(scaled(trial)), dtype=float).reshape(-1)
         calls += 1
         better = trial_energies <= energies
         pop = np.where(better, trial, pop)
