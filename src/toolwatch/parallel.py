@@ -395,6 +395,12 @@ class DaskExecutor(Executor):
         default: on the demo's extraction it cost more CPU than it left to the work
         (docs/scaling.md). On a cluster of your own, start the workers with
         ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` for the same.
+    heap_reuse : bool
+        Let each worker process's C heap reuse freed memory (a worker plugin,
+        :class:`toolwatch._dask_plugins.HeapReuse`, on every worker, also a cluster's):
+        Dask's nanny sets ``MALLOC_TRIM_THRESHOLD_=65536``, which made every snapshot's
+        arrays fresh pages (4000 page faults per snapshot, twice a process worker's CPU).
+        Default True; False keeps Dask's setting.
     blas_threads : int, "auto" or None
         Threads each worker process's BLAS/OpenMP libraries may use (default ``"auto"``,
         resolved in each worker against its own environment, as for
@@ -427,6 +433,7 @@ class DaskExecutor(Executor):
         timeout: float = 10.0,
         blas_threads: BlasThreads = "auto",
         profile: bool = False,
+        heap_reuse: bool = True,
     ) -> None:
         import dask
         from distributed import Client, LocalCluster
@@ -458,10 +465,13 @@ class DaskExecutor(Executor):
                     f"cannot reach the Dask scheduler at {address} ({exc}); "
                     "start it with `dask scheduler` or check the address"
                 ) from exc
-        if blas_threads is not None and (address is not None or processes):
-            from toolwatch._dask_plugins import BlasCap
+        if address is not None or processes:
+            from toolwatch._dask_plugins import BlasCap, HeapReuse
 
-            self.client.register_plugin(BlasCap(blas_threads), name=BlasCap.name)
+            if blas_threads is not None:
+                self.client.register_plugin(BlasCap(blas_threads), name=BlasCap.name)
+            if heap_reuse:
+                self.client.register_plugin(HeapReuse(), name=HeapReuse.name)
         info = self.client.scheduler_info()
         threads = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values())
         self.n_workers = max(1, threads)
