@@ -98,7 +98,7 @@ def test_monitor_table_with_other_features_is_refused(table, tmp_path, capsys):
     write_features(other, meta, X, [f"s{j}" for j in range(5)])
     capsys.readouterr()
     assert main(["monitor", str(out), str(other)]) == 2
-    assert "X has 5 features but the monitor was trained on 6" in capsys.readouterr().err
+    assert "X has 5 features, but Monitor is expecting 6 features" in capsys.readouterr().err
 
 
 def _one_line_error(capsys):

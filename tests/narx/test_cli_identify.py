@@ -22,7 +22,9 @@ def test_identify_writes_the_model_and_prints_the_table(tmp_path, capsys):
     _recording(tmp_path / "cut.npz")
     out = tmp_path / "model.json"
     code = main(["identify", str(tmp_path / "cut.npz"), "--input", "spindle", "--output", "base",
-                 "--fs", "6400", "--ny", "2", "--nu", "2", "--degree", "2", "--criterion", "bic",
+                 "--fs", "6400",
+                 "--model-rate", "6400", "--detrend", "none",
+                 "--ny", "2", "--nu", "2", "--degree", "2", "--criterion", "bic",
                  "-o", str(out)])
     text = capsys.readouterr().out
     assert code == 0
@@ -36,7 +38,9 @@ def test_identify_writes_the_model_and_prints_the_table(tmp_path, capsys):
 def test_identify_json_output(tmp_path, capsys):
     _recording(tmp_path / "cut.npz")
     code = main(["identify", str(tmp_path / "cut.npz"), "--input", "spindle", "--output", "base",
-                 "--fs", "6400", "--ny", "2", "--nu", "2", "--degree", "2", "--max-terms", "3",
+                 "--fs", "6400",
+                 "--model-rate", "6400", "--detrend", "none",
+                 "--ny", "2", "--nu", "2", "--degree", "2", "--max-terms", "3",
                  "--json"])
     assert code == 0
     doc = json.loads(capsys.readouterr().out)
@@ -47,9 +51,11 @@ def test_identify_json_output(tmp_path, capsys):
 def test_identify_bad_input_exits_2_with_one_line(tmp_path, capsys):
     _recording(tmp_path / "cut.npz")
     code = main(["identify", str(tmp_path / "cut.npz"), "--input", "spindle", "--output", "base",
-                 "--fs", "6400", "--ny", "0"])
+                 "--fs", "6400",
+        "--model-rate", "6400", "--detrend", "none", "--ny", "0"])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("error: ny must be >= 1") and err.count("\n") == 1
     code = main(["identify", str(tmp_path / "cut.npz"), "--input", "spindle", "--output", "base",
-                 "--fs", "6400", "--lambda", "lots"])
+                 "--fs", "6400",
+        "--model-rate", "6400", "--detrend", "none", "--lambda", "lots"])
     assert code == 2 and "--lambda must be 'auto' or a number" in capsys.readouterr().err

@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in args
     try:
-        app(args=args, prog_name="toolwatch", standalone_mode=False)
+        result = app(args=args, prog_name="toolwatch", standalone_mode=False)
     except Exit as exc:
         return int(exc.exit_code)
     except Abort:
@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         _fail(f"internal error ({type(exc).__name__}: {exc}); rerun with --debug and report it")
         return 1
-    return 0
+    return result if isinstance(result, int) else 0
 
 
 #: What to do about an OS error on a path the user gave.

@@ -241,8 +241,6 @@ def extract(
 
     Exit code 1 when every segment failed (or more than --max-failed of them).
     """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
     from toolwatch.extract import config_from_cli, extract_features, file_metadata, make_executor
 
     if not 0.0 <= max_failed <= 1.0:
@@ -275,17 +273,17 @@ def extract(
     elif cfg.structure == "life":
         extractor = _select_life(extractor, recordings, table, cfg, train_where, file_meta,
                                  quiet=as_json)
+    from toolwatch.cli._progress import stage_progress
+
     with quiet_logger("toolwatch.extract"), make_executor(workers, scheduler,
-                                                          dask_local) as executor, Progress(
-        "{task.description}", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-        console=err_console, disable=as_json or not err_console.is_terminal, transient=True,
-    ) as bar:
-        task = bar.add_task(f"extracting ({executor.n_workers} workers)", total=None)
+                                                          dask_local) as executor, \
+            stage_progress(err_console, enabled=not as_json) as bar:
+        stage = f"extracting ({executor.n_workers} workers)"
         summary = extract_features(
             recordings, table, extractor, channels=cfg.channels, fs=cfg.fs,
             length=cfg.length, every=cfg.every, executor=executor, overwrite=overwrite,
             file_meta=file_meta,
-            progress=lambda done, total: bar.update(task, completed=done, total=total),
+            progress=lambda done, total: bar(stage, done, total),
         )
     unread = [f for f in summary.failures if f["segment"] is None]
     if summary.n_extracted + summary.n_skipped == 0 and len(unread) == len(recordings):

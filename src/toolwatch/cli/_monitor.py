@@ -141,15 +141,19 @@ def monitor_cmd(
         import matplotlib.pyplot as plt
 
         from toolwatch.monitor import plot_chart, plot_contributions
+        from toolwatch.monitor._plot import point_label, training_rows
 
         for path, kind in figures:
             if path is None:
                 continue
             if kind == "chart":
-                ax = plot_chart(res, train_statistic=mon.train_statistic_,
-                                title=f"tool {sel.tool or '-'}: {mon.chart} chart")
+                ax = plot_chart(res, train_statistic=mon.train_statistic_, meta=sel.meta,
+                                train_meta=training_rows(mon, features, sel.tool),
+                                tool=sel.tool)
             else:
-                ax = plot_contributions(contrib, summary["contributions"]["index"], kind=kind)
+                i = summary["contributions"]["index"]
+                ax = plot_contributions(contrib, i, kind=kind,
+                                        label=point_label(sel.meta.iloc[i].to_dict()))
             ax.figure.savefig(path, dpi=120, bbox_inches="tight")
             plt.close(ax.figure)
             summary["png" if kind == "chart" else f"{kind}_png"] = str(path)
@@ -167,7 +171,9 @@ def monitor_cmd(
     if res.alarm_index is None:
         typer.echo(f"no alarm in {len(res.statistic)} samples (limit {res.limit:.4g})")
     else:
-        at = ", ".join(f"{k} {v}" for k, v in summary["alarm_at"].items())
+        from toolwatch.monitor._plot import point_label
+
+        at = point_label(sel.meta.iloc[res.alarm_index].to_dict())
         typer.echo(f"ALARM at sample {res.alarm_index} of {len(res.statistic)} ({at}); "
                    f"limit {res.limit:.4g}, {res.run_length} successive points above")
     c = summary["contributions"]

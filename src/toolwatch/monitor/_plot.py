@@ -162,7 +162,8 @@ def _plot_stream(result: ChartResult, ax: Any, train_statistic: np.ndarray | Non
         ax.set_yscale("log")
     n_files = 0
     if "file" in rows.columns:
-        files = rows["file"].astype(str).to_numpy()
+        # pandas 3 keeps missing values missing under astype(str): map them to ""
+        files = np.array(["" if pd.isna(v) else str(v) for v in rows["file"]], dtype=object)
         starts = [0, *np.flatnonzero(files[1:] != files[:-1]) + 1]
         n_files = len(starts)
         step = max(1, math.ceil(n_files / MAX_FILE_LABELS))
@@ -170,7 +171,7 @@ def _plot_stream(result: ChartResult, ax: Any, train_statistic: np.ndarray | Non
         for k, i in enumerate(starts):
             if i > 0:
                 ax.axvline(x_all[i] - 0.5, color="0.7", lw=0.5, ls=":", zorder=1)
-            if k % step == 0:
+            if k % step == 0 and files[i]:
                 ax.text(x_all[i] - 0.4, 1.0, os.path.splitext(os.path.basename(files[i]))[0],
                         transform=top, rotation=90, fontsize=6, va="bottom", ha="left",
                         color="0.35")

@@ -43,7 +43,7 @@ class TableSelection:
 
 def _query(meta: pd.DataFrame, where: str) -> np.ndarray:
     try:
-        mask = meta.eval(where)
+        mask = meta.eval(where, engine="python")
     except Exception as exc:  # noqa: BLE001 - pandas raises many types for a bad expression
         cols = ", ".join(map(str, meta.columns))
         raise DataError(
