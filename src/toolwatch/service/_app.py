@@ -38,7 +38,7 @@ from toolwatch.service._notify import EventFeed, EventHub, MqttNotifier, Webhook
 from toolwatch.service._operator import operator_router
 from toolwatch.service._results import Conflict, NotFound
 from toolwatch.service._security import bearer, query_token
-from toolwatch.service._settings import check_operation, load_json
+from toolwatch.service._settings import check_extractor, check_operation, load_json
 from toolwatch.service._storage import Storage
 from toolwatch.service._upload import (
     UploadLimits,
@@ -253,6 +253,10 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
     async def _invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
         return JSONResponse({"detail": validation_detail(exc)}, status_code=422)
 
+    @app.get("/favicon.ico", include_in_schema=False)
+    def _favicon() -> RedirectResponse:
+        return RedirectResponse("/dashboard/favicon.svg", status_code=308)
+
     @app.get("/", include_in_schema=False)
     def _root() -> RedirectResponse:
         return RedirectResponse("/dashboard/")
@@ -290,9 +294,9 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
     def configure_operation(machine: Writer, operation: OperationName,
                             body: OperationConfig) -> dict[str, Any]:
         """Configure the teach-in of new tools doing ``operation`` on ``machine``."""
-        check_operation(body.extractor, body.monitor, body.teach_in_segments,
-                        body.teach_in_seconds, body.channels)
-        return engine.configure_operation(machine, operation, body.extractor, body.monitor,
+        extractor = check_operation(body.extractor, body.monitor, body.teach_in_segments,
+                                    body.teach_in_seconds, body.channels)
+        return engine.configure_operation(machine, operation, extractor, body.monitor,
                                           body.teach_in_segments, body.teach_in_seconds,
                                           body.channels, body.wear)
 
@@ -309,7 +313,7 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
             raise UploadTooLarge(f"monitor file exceeds {limits.max_bytes} bytes")
         extractor_config = None
         if extractor:
-            extractor_config = load_json(extractor, "extractor")
+            extractor_config = check_extractor(load_json(extractor, "extractor"))
         text = raw.decode("utf-8", "replace")
         load_json(text, "the monitor file")  # depth and finite numbers, before the engine
         life = engine.register_monitor(machine, tool, operation, text, extractor_config)

@@ -199,26 +199,36 @@ def _check_arl_work(params: dict[str, Any]) -> None:
                             f"is {bound:.0e}")
 
 
-def check_extractor(config: object) -> None:
-    """Build the feature extractor of ``config`` once, so a bad one fails now with 4xx."""
-    from toolwatch.features import from_config
+def check_extractor(config: object) -> dict[str, Any]:
+    """Build the feature extractor of ``config`` once, so a bad one fails now with 4xx.
+
+    ``config`` is either a stored extractor configuration (``{"kind": ...}``, as in a
+    feature table or monitor file) or the keys of :class:`toolwatch.extract.ExtractConfig`
+    (as in ``extract.toml``: ``{"features": "nofrf", "band": [160, 180]}``); an unknown key
+    is refused naming the nearest valid one. Returns the stored form the engine keeps.
+    """
+    from toolwatch.extract import extractor_from_mapping
 
     if not isinstance(config, dict):
-        raise DataError(f"extractor must be a JSON object with a 'kind' key, got "
-                        f"{type(config).__name__}")
+        raise DataError(f"extractor must be a JSON object (a stored extractor with a "
+                        f"'kind' key, or extract.toml's keys), got {type(config).__name__}")
     try:
-        from_config(config)
+        stored: dict[str, Any] = extractor_from_mapping(config).to_config()
     except ToolwatchError:
         raise
     except (TypeError, ValueError, KeyError, IndexError, OverflowError) as exc:
         raise DataError(f"extractor configuration cannot be used ({type(exc).__name__}: "
                         f"{' '.join(str(exc).split())[:200]})") from None
+    return stored
 
 
 def check_operation(extractor: object, monitor: object, teach_in_segments: object,
-                    teach_in_seconds: object, channels: object) -> None:
-    """Check the settings of ``PUT .../operations/{op}`` before the engine stores them."""
-    check_extractor(extractor)
+                    teach_in_seconds: object, channels: object) -> dict[str, Any]:
+    """Check the settings of ``PUT .../operations/{op}`` before the engine stores them.
+
+    Returns the extractor in the stored form (see :func:`check_extractor`).
+    """
+    stored = check_extractor(extractor)
     check_monitor_settings(monitor)
     if teach_in_segments is not None and (
         isinstance(teach_in_segments, bool) or not isinstance(teach_in_segments, int)
@@ -239,3 +249,4 @@ def check_operation(extractor: object, monitor: object, teach_in_segments: objec
                             "names")
         for name in channels:
             check_name(str(name), "channel")
+    return stored
