@@ -25,10 +25,10 @@ Start-up (``--startup``, also in the full run): whole commands in fresh interpre
 of the process and everything it waited for (``RUSAGE_CHILDREN``), median of 3:
 ``python -c "import numpy"`` (the floor), the imports of the extraction path, the same
 plus one call of a cached numba kernel (numba's own first-use cost), ``toolwatch --help``,
-and ``toolwatch extract`` on a 1-s and a 12-s recording (one snapshot a second), as
+and ``toolwatch extract`` on a 1-s and a 61-s recording (one snapshot a second), as
 shipped (a pool of one worker process per core) and with ``--workers 1`` (extracted in
-the command's own process): the 12-s run minus the 1-s run over 11 is the CLI's cost per
-extra snapshot, the 1-s run minus that is the start-up. With the pool, the 12-s run also
+the command's own process): the 61-s run minus the 1-s run over 60 is the CLI's cost per
+extra snapshot, the 1-s run minus that is the start-up. With the pool, the long run also
 pays the second worker's warm-up, which the 1-s run (one task) does not.
 """
 
@@ -256,6 +256,11 @@ def _child_cpu(cmd: list[str], repeats: int = 3) -> dict[str, float]:
     return {"cpu_s": statistics.median(cpu), "wall_s": statistics.median(wall)}
 
 
+#: Length of the longer recording of the start-up runs: 60 extra snapshots, about a
+#: second of CPU, against a start-up that varies by a few tenths from run to run.
+LONG_S = 61
+
+
 def startup(folder: Path) -> dict[str, Any]:
     """Whole-command CPU and wall time of the start-up and of the CLI per snapshot."""
     from _signals import FS, long_recording
@@ -263,7 +268,7 @@ def startup(folder: Path) -> dict[str, Any]:
     py = sys.executable
     cli = [py, "-m", "toolwatch"]
     files = {}
-    for seconds in (1, 12):
+    for seconds in (1, LONG_S):
         files[seconds] = folder / f"startup{seconds}.tdms"
         _write_tdms(files[seconds], long_recording(float(seconds), block=min(10.0, seconds),
                                                    seed=20), FS)
@@ -287,10 +292,10 @@ def startup(folder: Path) -> dict[str, Any]:
                    "--every", "1", "--overwrite"]
             runs[seconds] = _child_cpu(cmd + ([] if workers is None else
                                               ["--workers", str(workers)]))
-        per_cpu = (runs[12]["cpu_s"] - runs[1]["cpu_s"]) / 11
-        per_wall = (runs[12]["wall_s"] - runs[1]["wall_s"]) / 11
+        per_cpu = (runs[LONG_S]["cpu_s"] - runs[1]["cpu_s"]) / (LONG_S - 1)
+        per_wall = (runs[LONG_S]["wall_s"] - runs[1]["wall_s"]) / (LONG_S - 1)
         out[f"extract_{key}"] = {
-            "one_second_file": runs[1], "twelve_second_file": runs[12],
+            "one_second_file": runs[1], f"{LONG_S}_second_file": runs[LONG_S],
             "cpu_ms_per_extra_snapshot": 1e3 * per_cpu,
             "wall_ms_per_extra_snapshot": 1e3 * per_wall,
             "startup_cpu_s": runs[1]["cpu_s"] - per_cpu,
