@@ -18,8 +18,8 @@ from hypothesis import strategies as st
 from toolwatch.io._fuzz import EXT, KINDS, corpus, seeds
 from toolwatch.io._fuzzrun import _Child, read_all
 
-#: Damaged files per format in CI (10 formats; the whole run stays well under a minute).
-PER_KIND = 100
+#: Damaged files per format in CI (10 formats, 2000 files: 15-30 s on 2 cores).
+PER_KIND = 200
 
 
 def _failures(outcomes):
