@@ -253,3 +253,29 @@ def test_hanging_parser_does_not_outlive_a_killed_caller(tmp_path):
         time.sleep(0.1)
     assert not _alive(worker)
     assert time.monotonic() - t0 < 10
+
+
+@pytest.mark.parametrize("damage, library_error", [
+    ("deflate", r"(zlib\.)?error: Error -3 while decompressing"),
+    ("method", r"NotImplementedError: That compression method is not supported"),
+])
+def test_npz_zlib_and_compression_method_errors(tmp_path, damage, library_error):
+    """Was: zlib.error and NotImplementedError out of a compressed .npz."""
+    u, y = signals()
+    np.savez_compressed(tmp_path / "ok.npz", spindle=u, base=y, fs=np.array(FS))
+    data = bytearray((tmp_path / "ok.npz").read_bytes())
+    with zipfile.ZipFile(tmp_path / "ok.npz") as zf:
+        info = zf.getinfo("spindle.npy")
+    local = info.header_offset  # local file header: name and extra lengths at 26, 28
+    start = local + 30 + int.from_bytes(data[local + 26:local + 28], "little") + \
+        int.from_bytes(data[local + 28:local + 30], "little")
+    if damage == "deflate":
+        data[start:start + 8] = b"\xff" * 8  # the first deflate block header
+    else:
+        central = data.index(b"PK\x01\x02")
+        while data[central + 46:central + 46 + len(info.filename)] != info.filename.encode():
+            central = data.index(b"PK\x01\x02", central + 4)
+        data[central + 10:central + 12] = (99).to_bytes(2, "little")  # central directory
+    path = tmp_path / "bad.npz"
+    path.write_bytes(bytes(data))
+    _one_line_refusal(path, r"bad\.npz.*" + library_error)
