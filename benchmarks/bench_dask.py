@@ -9,7 +9,8 @@ its round cuts, the same files for every run, each run writing fresh tables:
 2. ``serial``: the same with one BLAS thread (the default now);
 3. ``processes x2``: ``ProcessExecutor(2)``, tasks sized automatically;
 4. ``dask x2``: a ``distributed.LocalCluster`` of 2 worker processes, tasks sized
-   automatically, and ``dask x2, 1 snapshot/task`` (``chunksize=1``, what Dask ran before);
+   automatically, and ``dask x2 as before`` (``chunksize=1``, Dask's profiler and its
+   nanny's heap setting: what Dask ran before issue 17);
 5. ``dask cluster x2``: a scheduler and a ``dask worker --nworkers 2`` started as
    separate commands (as on a cluster), the recordings copied to a shared folder the
    workers read from and run from another directory; this process only plans and writes.
@@ -101,6 +102,7 @@ def _external_cluster(tmp: Path, workdir: Path) -> tuple[str, list[subprocess.Po
     address = json.loads(sched_file.read_text())["address"]
     env = {k: v for k, v in os.environ.items()
            if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    env["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] = "False"  # as docs/scaling.md says
     procs.append(subprocess.Popen([dask, "worker", address, "--nworkers", "2",
                                    "--nthreads", "1", "--no-dashboard",
                                    "--local-directory", str(workdir)],
@@ -154,7 +156,8 @@ def main(n_round_cuts: int = 6) -> dict[str, Any]:
         pool: dict[int, Any] = {}
         pooled("processes x2", lambda: ProcessExecutor(2))
         pooled("dask x2", lambda: DaskExecutor(n_workers=2))
-        pooled("dask x2, 1 snapshot/task", lambda: DaskExecutor(n_workers=2), chunksize=1)
+        pooled("dask x2 as before (1 snapshot/task, profiler, Dask's heap)",
+               lambda: DaskExecutor(n_workers=2, profile=True, heap_reuse=False), chunksize=1)
 
         # a "cluster": recordings in a shared folder, scheduler and workers started apart
         shared = tmp / "shared"

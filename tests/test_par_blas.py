@@ -98,3 +98,10 @@ def test_process_workers_inherit_a_user_setting(monkeypatch):
         assert list(ex.map(_threads, [0])) == [[2]]
     with ProcessExecutor(n_workers=1, blas_threads=1) as ex:  # an explicit cap still caps
         assert list(ex.map(_threads, [0])) == [[1]]
+
+
+def test_dask_worker_threads_of_this_process_are_capped(no_user_setting):
+    from toolwatch.parallel import DaskExecutor
+
+    with DaskExecutor(n_workers=2, processes=False) as ex:
+        assert list(ex.map(_threads, [0, 1, 2], chunksize=1)) == [[1], [1], [1]]

@@ -86,6 +86,13 @@ def _apply_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> tuple[list[Any],
     return out, time.perf_counter() - t0
 
 
+def _apply_chunk_capped(fn: Callable[[Any], Any], chunk: list[Any],
+                        blas_threads: BlasThreads) -> tuple[list[Any], float]:
+    """:func:`_apply_chunk` holding this process's BLAS cap (Dask worker threads)."""
+    with limit_blas_threads(blas_threads):
+        return _apply_chunk(fn, chunk)
+
+
 def _check_chunksize(chunksize: int | None) -> int | None:
     if chunksize is None:
         return None
@@ -406,8 +413,8 @@ class DaskExecutor(Executor):
         resolved in each worker against its own environment, as for
         :class:`ProcessExecutor`), installed on every worker by a worker plugin. None
         leaves the workers' own settings. With ``processes=False``
-        the workers are threads of this process and share its libraries: nothing is
-        capped then.
+        the workers are threads of this process and share its libraries: each task then
+        holds this process's cap (:func:`limit_blas_threads`) while it runs.
     timeout : float
         Seconds to wait for the scheduler at ``address``.
 
@@ -441,6 +448,7 @@ class DaskExecutor(Executor):
         resolve_blas_threads(blas_threads)
         self.address = address
         self.blas_threads = blas_threads
+        self._processes = processes
         self._cluster: Any = None
         if address is None:
             workers = _check_n_workers(n_workers)
@@ -488,8 +496,12 @@ class DaskExecutor(Executor):
         client = self.client
         # the function travels once to each worker, not with every task
         fn_future = client.scatter(fn, broadcast=True, hash=False)
+        in_process = self._cluster is not None and not self._processes
 
         def submit(chunk: list[Any]) -> Any:
+            if in_process:  # worker threads of this process: cap its pools per task
+                return client.submit(_apply_chunk_capped, fn_future, chunk,
+                                     self.blas_threads, pure=False)
             return client.submit(_apply_chunk, fn_future, chunk, pure=False)
 
         def result(future: Any) -> tuple[list[R], float]:
