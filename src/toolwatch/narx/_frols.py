@@ -310,7 +310,7 @@ def _check_gram_size(m: int) -> None:
 
 
 def _energy(y: np.ndarray) -> float:
-    yy = float(y @ y)
+    yy = float(np.einsum("i,i->", y, y))  # no BLAS call: its threads cost more than the sum
     if yy == 0.0:
         raise DataError("the output y is zero over the fitted samples; nothing to model")
     return yy

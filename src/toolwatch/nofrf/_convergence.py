@@ -86,7 +86,7 @@ def volterra_check(model: NarxModel, result: NofrfResult, scale: float = 1.0) ->
         raise DataError(f"the excitation scale must be a positive number, got {scale!r}")
     norms = np.asarray(result.norms, dtype=float)
     if norms.size == 0:
-        norms = np.array([np.linalg.norm(o.y_n) for o in result.orders])
+        norms = np.array([_norm(o.y_n) for o in result.orders])
     ratios, _ = _convergence_ratios(norms)
     ratios = a * ratios
     u = a * result.excitation.padded()
@@ -95,8 +95,8 @@ def volterra_check(model: NarxModel, result: NofrfResult, scale: float = 1.0) ->
         total += a ** o.order * o.y_n
     with np.errstate(over="ignore", invalid="ignore"):
         y = model.simulate(u)
-        ref = float(np.linalg.norm(y))
-        miss = float(np.linalg.norm(y - total))
+        ref = _norm(y)
+        miss = _norm(y - total)
     if not (math.isfinite(ref) and math.isfinite(miss)):
         residual = math.inf
     elif ref == 0.0:
@@ -107,3 +107,9 @@ def volterra_check(model: NarxModel, result: NofrfResult, scale: float = 1.0) ->
                          ratio=float(ratios.max()) if ratios.size else 0.0,
                          residual=residual, orders=len(result.orders),
                          check_orders=int(norms.size))
+
+
+def _norm(x: np.ndarray) -> float:
+    """``||x||_2`` without a BLAS call: a multi-threaded BLAS spends milliseconds of CPU
+    waking its threads for one 10 000-sample dot product (``inf`` or ``nan`` propagate)."""
+    return float(np.sqrt(np.einsum("i,i->", x, x)))
