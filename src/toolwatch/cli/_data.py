@@ -40,10 +40,12 @@ from toolwatch.cli._common import (
     quiet_logger,
 )
 
+RECORDING_HELP = "A recording (TDMS, MAT, HDF5, WAV/FLAC, CSV, NPY/NPZ, MF4/MDF)."
+
 
 @app.command()
 def info(
-    file: Path = typer.Argument(..., help="A recording (TDMS, MAT, HDF5, WAV/FLAC, CSV, NPY/NPZ)."),
+    file: Path = typer.Argument(..., help=RECORDING_HELP),
     input_ch: str | None = typer.Option(None, "--input", help="Input (spindle) channel."),
     output_ch: str | None = typer.Option(None, "--output", help="Output (base) channel."),
     fs: float | None = typer.Option(None, "--fs", help="Sampling rate in Hz, if not stored."),
@@ -72,13 +74,17 @@ def info(
             role = f" [{c.role}]" if c.role else ""
             typer.echo(f"  {c.name}{role}: {c.n_samples} samples ({rate}), unit "
                        f"{c.unit or '-'}; {stats}; NaN {c.nan_count}, Inf {c.inf_count}, "
-                       f"at rails {100 * c.clipped_fraction:.3g}%")
+                       f"clipped {100 * c.clipped_fraction:.3g}% (beyond prediction), levels "
+                       f"{c.levels if c.levels is not None else '>128'}")
         rates = [c.fs for c in summary.channels if c.fs]
         if rates:
             typer.echo(_defaults_line(min(rates)))
         refused = summary.input is not None and bool(summary.problems)  # one error line
         for problem in () if refused else (p for c in summary.channels for p in c.problems):
             typer.echo(f"warning: {problem}", err=True)
+        if not refused:
+            for note in (n for c in summary.channels for n in c.notes):
+                typer.echo(f"note: {note}", err=True)
     summary.raise_for_problems()
 
 
@@ -103,7 +109,7 @@ def _defaults_line(fs: float) -> str:
 
 @app.command()
 def identify(
-    file: Path = typer.Argument(..., help="A recording (TDMS, MAT, HDF5, WAV/FLAC, CSV, NPY/NPZ)."),
+    file: Path = typer.Argument(..., help=RECORDING_HELP),
     input_ch: InputOpt = None,
     output_ch: OutputOpt = None,
     model_out: Path | None = typer.Option(None, "-o", "--model", help="Write the model JSON."),
