@@ -59,33 +59,28 @@ def test_serial_executor_leaves_a_user_setting(monkeypatch):
     assert list(SerialExecutor(blas_threads=None).map(_threads, [0])) == [before]
 
 
-def test_concurrent_users_share_one_cap(no_user_setting):
-    """Threads (the service's request handlers) entering and leaving in any order."""
+def test_threads_running_work_are_capped_and_restored(no_user_setting):
+    """Threads (the service's request handlers) running work at the same time."""
     before = _threads()
-    inside, entered, go = [], threading.Event(), threading.Event()
-    first = limit_blas_threads()
-    first.__enter__()
+    inside, barrier = [], threading.Barrier(2, timeout=10)
 
-    def second():
+    def work():
         with limit_blas_threads():
-            entered.set()
-            go.wait(5)
+            barrier.wait()  # both inside at once
             inside.append(_threads())
+            barrier.wait()
 
-    t = threading.Thread(target=second)
-    t.start()
-    entered.wait(5)
-    first.__exit__(None, None, None)  # the first user leaves while the second still runs
-    go.set()
-    t.join(5)
-    assert inside == [[1]]  # still capped after the first left
-    with limit_blas_threads():  # another thread left last: the cap stayed on
-        assert _threads() == [1]
-    assert _threads() == before  # restored once its owner left last
+    threads = [threading.Thread(target=work) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(10)
+    assert inside == [[1], [1]]
+    assert _threads() == before
     t = threading.Thread(target=lambda: inside.append(list(SerialExecutor().map(_threads, [0]))))
     t.start()
-    t.join(5)
-    assert inside[-1] == [[1]]  # a new thread's work is capped too
+    t.join(10)
+    assert inside[-1] == [[1]]  # a later thread's work is capped too
     assert _threads() == before
 
 

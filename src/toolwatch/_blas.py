@@ -57,14 +57,13 @@ def resolve_blas_threads(blas_threads: BlasThreads = "auto") -> int | None:
 
 
 class _ProcessBlasCap:
-    """A process-wide BLAS/OpenMP cap shared by the threads that run work in it.
+    """The BLAS/OpenMP cap of work run in this process, set by each thread that runs it.
 
-    OpenBLAS's thread pool is process-wide, and threadpoolctl lets only the thread that
-    set a limit change it again (the others' calls are ignored while it holds it). So
-    the first thread to run work sets the cap and owns it; the cap stays while any
-    thread runs work and is restored when the owner is the last to leave (if another
-    thread leaves last, the cap stays on until the owner next finishes last: a process
-    running segments keeps one thread). The scan of the loaded libraries (about a
+    Each thread sets and restores the cap itself (threadpoolctl's limits): OpenMP limits
+    are per thread, and for OpenBLAS's process-wide pool threadpoolctl lets the first
+    thread hold the limit while the others' identical requests wait on it. A thread
+    leaving while another still runs may restore the libraries' count for the rest of
+    that one's chunk, never for longer. The scan of the loaded libraries (about a
     millisecond, a tenth of a small segment's work) is kept and redone only when modules
     were imported since, which may have loaded new ones; setting the cap then costs
     microseconds.
@@ -72,41 +71,27 @@ class _ProcessBlasCap:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._users = 0
-        self._limit: Any = None
-        self._owner: threading.Thread | None = None
         self._controller: Any = None
         self._n_modules = -1
 
     def _get_controller(self) -> Any:
-        if self._controller is None or len(sys.modules) != self._n_modules:
-            import numpy  # noqa: F401 - threadpoolctl caps only loaded libraries
-            import scipy.linalg  # noqa: F401
-            from threadpoolctl import ThreadpoolController
+        with self._lock:
+            if self._controller is None or len(sys.modules) != self._n_modules:
+                import numpy  # noqa: F401 - threadpoolctl caps only loaded libraries
+                import scipy.linalg  # noqa: F401
+                from threadpoolctl import ThreadpoolController
 
-            self._controller = ThreadpoolController()
-            self._n_modules = len(sys.modules)
-        return self._controller
+                self._controller = ThreadpoolController()
+                self._n_modules = len(sys.modules)
+            return self._controller
 
     @contextlib.contextmanager
     def hold(self, n: int | None) -> Iterator[None]:
         if n is None:
             yield
             return
-        with self._lock:
-            if self._limit is None:
-                self._limit = self._get_controller().limit(limits=n)
-                self._limit.__enter__()  # this thread owns the OpenBLAS limit
-                self._owner = threading.current_thread()
-            self._users += 1
-        try:
+        with self._get_controller().limit(limits=n):
             yield
-        finally:
-            with self._lock:
-                self._users -= 1
-                if self._users == 0 and self._owner is threading.current_thread():
-                    self._limit.__exit__(None, None, None)
-                    self._limit = self._owner = None
 
 
 _IN_PROCESS_CAP = _ProcessBlasCap()
