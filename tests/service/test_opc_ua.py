@@ -267,11 +267,13 @@ def test_unreachable_cnc_is_retried_with_back_off_and_nothing_is_lost(engine, mo
         flaky.client = client
         try:
             await client.start()  # returns although nothing listens there
-            await until(lambda: client.status()["attempts"] >= 4, what="retries")
+            await until(lambda: sum(s["state"] == "disconnected" for s in seen) >= 4,
+                        what="four failed tries")
             status = client.status()
             assert status["state"] == "disconnected"
             assert status["tool"] is None and status["error"]
-            assert status["retry_in_s"] is not None and status["retry_in_s"] <= 0.4
+            # seconds to the next try, None while a try is under way
+            assert status["retry_in_s"] is None or 0 <= status["retry_in_s"] <= 0.4
             assert seen[0]["state"] == "connecting"
             waits = [s["retry_in_s"] for s in seen if s["state"] == "disconnected"][:4]
             assert waits == pytest.approx([0.1, 0.2, 0.4, 0.4], abs=0.05)  # doubling, capped
