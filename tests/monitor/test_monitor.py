@@ -180,9 +180,9 @@ def test_nan_features():
 def test_feature_dimension_differs():
     X = np.random.default_rng(0).standard_normal((100, 4))
     m = Monitor(arl=False).fit(X)
-    with pytest.raises(DataError, match="X has 5 features but the monitor was trained on 4"):
+    with pytest.raises(DataError, match="X has 5 features, but Monitor is expecting 4"):
         m.score(np.zeros((3, 5)))
-    with pytest.raises(DataError, match="has 3 features but the monitor was trained on 4"):
+    with pytest.raises(DataError, match="has 3 features, but Monitor is expecting 4"):
         m.update(np.zeros(3))
 
 
