@@ -42,6 +42,24 @@ def serve(
                                   "--revoke-token: JSON output."),
     sqlite_sync: str = typer.Option("normal", help="SQLite synchronous: normal (survives a "
                                     "crash of the service) or full (also a power loss)."),
+    opcua_endpoint: str = typer.Option(None, help="Publish each tool's state over OPC UA "
+                                       "here, e.g. opc.tcp://0.0.0.0:4840/toolwatch/."),
+    cnc_opcua: str = typer.Option(None, help="OPC UA endpoint of a CNC whose active tool "
+                                  "and programme drive tool changes (opc.tcp://HOST:PORT)."),
+    cnc_machine: str = typer.Option(None, help="With --cnc-opcua: the machine's name."),
+    cnc_tool_node: str = typer.Option(None, help="With --cnc-opcua: node id of the active "
+                                      "tool number (e.g. 'ns=2;s=Channel1.ActiveTool')."),
+    cnc_program_node: str = typer.Option(None, help="With --cnc-opcua: node id of the "
+                                         "active programme's name (the operation)."),
+    cnc_identity_node: str = typer.Option(None, help="With --cnc-opcua: node id of the "
+                                          "physical tool's identity; a new life starts only "
+                                          "when it changes."),
+    cnc_tool_format: str = typer.Option("{}", help="Tool name from the CNC's number, e.g. "
+                                        "'T{}'."),
+    cnc_program_operation: list[str] = typer.Option([], help="PROGRAM=OPERATION: the operation "
+                                                    "of a programme (repeatable)."),
+    cnc_mode: str = typer.Option("subscribe", help="Follow the CNC by subscribe or poll."),
+    cnc_interval: float = typer.Option(0.5, help="CNC publishing or polling interval (s)."),
 ) -> None:
     """Run the online monitoring service and its dashboard (FastAPI + Uvicorn)."""
     if log_format not in ("json", "text"):
@@ -62,9 +80,21 @@ def serve(
     storage.engine.dispose()  # it opens; the service opens its own
     limits = UploadLimits(max_bytes=int(max_upload_mb * 2**20))
     pool = None if executor == "serial" else get_executor(executor, address=dask_address)
+    cnc = []
+    if cnc_opcua is not None:
+        from toolwatch.service._opcua_service import CncSettings, parse_operations
+
+        if not cnc_machine or not cnc_tool_node:
+            raise ToolwatchError("--cnc-opcua needs --cnc-machine and --cnc-tool-node")
+        cnc.append(CncSettings(cnc_opcua, cnc_machine, cnc_tool_node,
+                               program_node=cnc_program_node, identity_node=cnc_identity_node,
+                               operations=parse_operations(cnc_program_operation),
+                               tool_format=cnc_tool_format, mode=cnc_mode,
+                               interval=cnc_interval))
     config = ServiceConfig(database=url, limits=limits, webhooks=list(webhook), mqtt=mqtt,
                            mqtt_prefix=mqtt_prefix, executor=pool, synchronous=sqlite_sync,
-                           read_auth=read_auth, access_log=access_log)
+                           read_auth=read_auth, access_log=access_log,
+                           opcua_endpoint=opcua_endpoint, cnc=cnc)
     configure_logging(log_format)
     logging.getLogger("toolwatch.service").info(
         "toolwatch serve: http://%s:%d/ (database %s%s)", host, port, url,

@@ -35,6 +35,7 @@ from toolwatch.service._engine import MonitoringEngine
 from toolwatch.service._metrics import ServiceMetrics
 from toolwatch.service._middleware import ServiceMiddleware
 from toolwatch.service._notify import EventFeed, EventHub, MqttNotifier, WebhookNotifier
+from toolwatch.service._opcua_service import CncSettings, OpcUaService, opcua_router
 from toolwatch.service._operator import operator_router
 from toolwatch.service._results import Conflict, NotFound
 from toolwatch.service._security import bearer, query_token
@@ -82,6 +83,10 @@ class ServiceConfig:
         Whether reads (API, event stream, ``/metrics``) need a token (any issued one).
     access_log : bool
         Whether each request writes one access-log line (logger ``toolwatch.access``).
+    opcua_endpoint : str, optional
+        Where the OPC UA server publishes each tool's state (docs/protocols.md).
+    cnc : list of CncSettings
+        CNCs whose active tool and programme drive tool changes (docs/protocols.md).
     """
 
     database: str
@@ -94,6 +99,8 @@ class ServiceConfig:
     event_poll_s: float = 0.5
     read_auth: bool = False
     access_log: bool = True
+    opcua_endpoint: str | None = None
+    cnc: list[CncSettings] = field(default_factory=list)
 
 
 class OperationConfig(BaseModel):
@@ -113,8 +120,8 @@ class OperationConfig(BaseModel):
 class FeaturePost(BaseModel):
     """A feature vector computed at the machine (edge extraction)."""
 
-    tool: str
-    operation: str = "default"
+    tool: str | None = None
+    operation: str | None = None
     segment_id: str
     features: list[float]
     time: float | None = None
@@ -208,6 +215,7 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
                                     prefix=config.mqtt_prefix))
     engine.listeners.extend(outputs)
     metrics = ServiceMetrics(lambda: hub.n_subscribers)
+    opcua = OpcUaService(engine, config.opcua_endpoint, config.cnc)
     engine.listeners.append(metrics)
 
     from contextlib import asynccontextmanager
@@ -226,9 +234,11 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         await asyncio.to_thread(engine.warm_up)
+        await opcua.start()
         relay_task = asyncio.create_task(relay())
         yield
         relay_task.cancel()
+        await opcua.stop()
         for output in outputs:
             output.close()
 
@@ -238,6 +248,7 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
     app.state.engine = engine
     app.state.hub = hub
     app.state.metrics = metrics
+    app.state.opcua = opcua
     app.add_middleware(ServiceMiddleware, storage=engine.storage, metrics=metrics,
                        read_auth=config.read_auth, max_json_bytes=limits.max_bytes,
                        access_log=config.access_log)
@@ -274,7 +285,8 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
                                 status_code=503)
         return JSONResponse({"status": "ok", "database": "ok",
                              "event_stream_clients": hub.n_subscribers,
-                             "read_auth": config.read_auth})
+                             "read_auth": config.read_auth,
+                             "cnc": {c["machine"]: c["state"] for c in opcua.status()["cnc"]}})
 
     @app.get("/metrics", include_in_schema=False)
     def metrics_endpoint() -> Response:
@@ -321,9 +333,9 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
 
     @app.post(f"{API}/machines/{{machine}}/segments", response_model=SegmentOut)
     async def post_segment(request: Request, machine: Writer,
-                           tool: Annotated[str, Query()],
                            segment_id: Annotated[str, Query()],
-                           operation: Annotated[str, Query()] = "default",
+                           tool: Annotated[str | None, Query()] = None,
+                           operation: Annotated[str | None, Query()] = None,
                            fs: Annotated[float | None, Query()] = None,
                            time_s: Annotated[float | None, Query(alias="time")] = None,
                            ) -> dict[str, Any]:
@@ -333,6 +345,7 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
         segment id and data returns the stored result (``duplicate`` true).
         """
         started = time.perf_counter()
+        tool, operation = opcua.resolve(machine, tool, operation)  # else the CNC's
         for value, what in ((tool, "tool"), (operation, "operation"),
                             (segment_id, "segment_id")):
             check_name(value, what)
@@ -347,12 +360,13 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
     def post_features(machine: Writer, body: FeaturePost) -> dict[str, Any]:
         """Post one feature vector extracted at the machine; scored like a segment."""
         started = time.perf_counter()
-        for value, what in ((body.tool, "tool"), (body.operation, "operation"),
+        tool, operation = opcua.resolve(machine, body.tool, body.operation)  # else the CNC's
+        for value, what in ((tool, "tool"), (operation, "operation"),
                             (body.segment_id, "segment_id")):
             check_name(value, what)
         _check_time(body.time)
         x = check_features(body.features, limits)
-        result = engine.score_features(machine, body.tool, body.operation, body.segment_id, x,
+        result = engine.score_features(machine, tool, operation, body.segment_id, x,
                                        features_digest(x), body.time, started).to_dict()
         metrics.observe_post(machine, "features", result)
         return result
@@ -438,6 +452,7 @@ def create_app(config: ServiceConfig, engine: MonitoringEngine | None = None) ->
                                  headers={"Cache-Control": "no-cache"})
 
     app.include_router(operator_router())
+    app.include_router(opcua_router())
     static = resources.files("toolwatch.service") / "static"
     app.mount("/dashboard", StaticFiles(directory=str(static), html=True), name="dashboard")
     return app
