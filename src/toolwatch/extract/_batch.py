@@ -9,9 +9,7 @@ import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, overload
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any, overload
 
 from toolwatch._errors import DataError
 from toolwatch.extract._summary import ExtractionSummary, _reason, warning_summary
@@ -28,6 +26,9 @@ from toolwatch.extract._worker import (
 from toolwatch.features._base import FeatureExtractor
 from toolwatch.features._table import META_COLUMNS
 from toolwatch.parallel import Executor, SerialExecutor
+
+if TYPE_CHECKING:
+    pass
 
 __all__ = ["extract_features", "make_executor", "make_extractor"]
 
@@ -223,6 +224,7 @@ def _extract_sets(
     overwrite: bool,
     flush_every: int,
 ) -> dict[str, ExtractionSummary]:
+    import pandas as pd
     started = time.perf_counter()
     if not files:
         raise DataError("no recordings given; pass one or more files to extract")

@@ -6,16 +6,18 @@ import math
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from toolwatch._errors import DataError
 from toolwatch.extract._worker import _Outcome
 from toolwatch.features import read_features, read_features_config, write_features
 from toolwatch.features._base import FeatureExtractor
 from toolwatch.features._table import META_COLUMNS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 class _Table:
@@ -67,6 +69,8 @@ class _Table:
         Metadata and features are kept apart (a frame with hundreds of feature columns
         that gains columns one by one is what pandas warns about as fragmented).
         """
+        import pandas as pd
+
         sources = [self.output] if self.output.exists() else []
         if self.parts.is_dir():
             sources += sorted(self.parts.glob("part-*.parquet"))
@@ -114,6 +118,7 @@ class _Table:
 
     def _rows(self, rows: list[tuple[str, int | None, float, _Outcome]],
               meta_of: Mapping[str, Mapping[str, Any]]) -> tuple[pd.DataFrame, np.ndarray]:
+        import pandas as pd
         n_feat = len(self.names)
         X = np.full((len(rows), n_feat), np.nan)
         records = []
@@ -143,6 +148,8 @@ class _Table:
 
     def merge(self) -> tuple[pd.DataFrame, np.ndarray]:
         """Previous rows and this run's parts -> the output table, in input order."""
+        import pandas as pd
+
         meta, X = self._load_previous()
         rank = {f: i for i, f in enumerate(self.files)}
         key = pd.DataFrame({
@@ -161,6 +168,8 @@ class _Table:
 
 def _with_warnings(meta: pd.DataFrame) -> pd.DataFrame:
     """``meta`` with a string ``warnings`` column (null where a row has none)."""
+    import pandas as pd
+
     values = meta["warnings"] if "warnings" in meta.columns else pd.Series(
         [None] * len(meta), index=meta.index, dtype=object)
     return meta.assign(warnings=values.astype("string"))

@@ -11,10 +11,12 @@ import ast
 import difflib
 import os
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from toolwatch._errors import DataError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["check_query", "check_query_columns", "query_columns"]
 
@@ -80,6 +82,8 @@ def check_query_columns(meta: pd.DataFrame, where: str, option: str = "--train-w
 def check_query(path: str | os.PathLike[str], where: str | None,
                 option: str = "--train-where") -> None:
     """:func:`check_query_columns` on a feature table file, reading only those columns."""
+    import pandas as pd
+
     if not where:
         return
     import pyarrow.parquet as pq

@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from toolwatch._checks import check_signal_pair
 from toolwatch._errors import ToolwatchError
@@ -33,8 +32,8 @@ def signal_statistics(x: np.ndarray) -> np.ndarray:
     return np.array([
         x.mean(),
         x.var(),
-        stats.skew(x),
-        stats.kurtosis(x, fisher=False),
+        _stats().skew(x),
+        _stats().kurtosis(x, fisher=False),
         -np.sum(p * np.log(p)),
         np.median(x),
         np.ptp(x),
@@ -79,3 +78,10 @@ class SignalStatsExtractor:
 
     def __repr__(self) -> str:
         return f"SignalStatsExtractor(channel={self.channel!r})"
+
+
+def _stats() -> Any:
+    """scipy.stats, imported on first use (it costs ~1 s of start-up in every worker)."""
+    from scipy import stats
+
+    return stats

@@ -13,12 +13,14 @@ import json
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal, overload
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
-import pandas as pd
 
 from toolwatch._errors import DataError, FileFormatError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["META_COLUMNS", "TABLE_FORMAT", "read_features", "read_features_config",
            "write_features"]
@@ -41,6 +43,7 @@ META_COLUMNS: dict[str, str] = {
 
 
 def _meta_frame(meta: pd.DataFrame, n_rows: int, names: list[str]) -> pd.DataFrame:
+    import pandas as pd
     if not isinstance(meta, pd.DataFrame):
         raise DataError(f"meta must be a pandas DataFrame, got {type(meta).__name__}")
     if len(meta) != n_rows:

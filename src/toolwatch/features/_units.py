@@ -12,7 +12,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from scipy import fft
 
 from toolwatch._errors import DataError
 
@@ -102,7 +101,7 @@ def band_level(u: np.ndarray, fs: float, band: Sequence[float]) -> float:
     """
     u = np.asarray(u, dtype=float)
     n = u.size
-    spectrum = fft.rfft(u)
-    freqs = fft.rfftfreq(n, 1.0 / fs)
+    spectrum = np.fft.rfft(u)
+    freqs = np.fft.rfftfreq(n, 1.0 / fs)
     inside = (freqs >= band[0]) & (freqs <= band[1]) & (freqs > 0) & (freqs < fs / 2)
     return float(math.sqrt(2.0 * float(np.sum(np.abs(spectrum[inside]) ** 2))) / n)
