@@ -22,6 +22,7 @@ def _slow_square(x: int) -> int:
 
 
 def _blas_threads(_):
+    import numpy  # noqa: F401 - load BLAS as real work would (a worker may not have yet)
     from threadpoolctl import threadpool_info
 
     return sorted({pool["num_threads"] for pool in threadpool_info()})

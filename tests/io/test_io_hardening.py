@@ -279,3 +279,22 @@ def test_npz_zlib_and_compression_method_errors(tmp_path, damage, library_error)
     path = tmp_path / "bad.npz"
     path.write_bytes(bytes(data))
     _one_line_refusal(path, r"bad\.npz.*" + library_error)
+
+
+def test_guarded_reads_of_a_relative_path_after_a_chdir(tmp_path, monkeypatch):
+    """The parser guard's worker outlives a change of directory: a relative path given
+    after one names the caller's file, not one in the worker's first directory."""
+    first, second = tmp_path / "a", tmp_path / "b"
+    first.mkdir()
+    second.mkdir()
+    data = seeds("h5")[0][1]
+    name = "rec.h5"
+    (first / name).write_bytes(data)
+    (second / name).write_bytes(data)
+    monkeypatch.chdir(first)
+    with read(name) as rec:  # starts (or reuses) the worker in a
+        n = rec.n_samples
+    (first / name).unlink()
+    monkeypatch.chdir(second)
+    with read(name) as rec:  # a relative path resolved in b, where the caller is now
+        assert rec.n_samples == n

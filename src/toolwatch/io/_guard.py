@@ -127,7 +127,8 @@ def run(op: str, path: Path, **options: Any) -> dict[str, Any]:
     A :class:`FileFormatError` raised in the worker is raised here with the same message.
     """
     timeout, memory = _timeout(path), _memory(path)
-    request = {"op": op, "path": str(path), "timeout": timeout, **options}
+    # absolute: the long-lived worker keeps the working directory it was started in
+    request = {"op": op, "path": os.path.abspath(path), "timeout": timeout, **options}
     with _LOCK:
         worker: _Worker | None = _STATE["worker"]
         if worker is None or not worker.alive() or worker.memory < memory:
