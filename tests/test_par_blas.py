@@ -1,5 +1,6 @@
 """One BLAS thread per worker wherever toolwatch runs segments, unless the user sets it."""
 
+import os
 import threading
 
 import pytest
@@ -8,6 +9,7 @@ from threadpoolctl import threadpool_info
 from toolwatch._errors import ToolwatchError
 from toolwatch.parallel import (
     BLAS_ENV_VARS,
+    DaskExecutor,
     ProcessExecutor,
     SerialExecutor,
     get_executor,
@@ -100,3 +102,15 @@ def test_dask_worker_threads_of_this_process_are_capped(no_user_setting):
 
     with DaskExecutor(n_workers=2, processes=False) as ex:
         assert list(ex.map(_threads, [0, 1, 2], chunksize=1)) == [[1], [1], [1]]
+
+
+def test_a_local_dask_cluster_leaves_the_users_blas_setting_as_it_was(monkeypatch):
+    """Dask's nannies set OMP/OPENBLAS/MKL_NUM_THREADS=1 in this process; once the
+    executor is closed the environment is the user's again (unset stays unset)."""
+    for name in BLAS_ENV_VARS:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "3")
+    with DaskExecutor(n_workers=1) as ex:
+        assert list(ex.map(abs, [-2])) == [2]
+    assert os.environ.get("MKL_NUM_THREADS") == "3"
+    assert all(os.environ.get(v) is None for v in BLAS_ENV_VARS if v != "MKL_NUM_THREADS")

@@ -450,6 +450,9 @@ class DaskExecutor(Executor):
         self.blas_threads = blas_threads
         self._processes = processes
         self._cluster: Any = None
+        # Dask's nannies write OMP/MKL/OPENBLAS_NUM_THREADS=1 into this process's
+        # environment; close() puts back what the user had (blas_threads="auto" reads it)
+        self._blas_env = {v: os.environ.get(v) for v in BLAS_ENV_VARS}
         if address is None:
             workers = _check_n_workers(n_workers)
             # the workers (nannies) take the configuration in force when they start
@@ -522,6 +525,11 @@ class DaskExecutor(Executor):
         if self._cluster is not None:
             self._cluster.close()
             self._cluster = None
+            for name, value in self._blas_env.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
 
     def __repr__(self) -> str:
         where = self.address if self.address is not None else "LocalCluster"
