@@ -63,6 +63,11 @@ def test_serial_executor_leaves_a_user_setting(monkeypatch):
 
 def test_threads_running_work_are_capped_and_restored(no_user_setting):
     """Threads (the service's request handlers) running work at the same time."""
+    # load every BLAS the work below loads (scipy's own OpenBLAS is imported lazily): a
+    # library first loaded inside a capped section keeps the cap, which is not restored
+    import scipy.linalg  # noqa: F401
+
+    list(SerialExecutor().map(_threads, [0]))
     before = _threads()
     inside, barrier = [], threading.Barrier(2, timeout=10)
 
