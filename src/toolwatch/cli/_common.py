@@ -73,36 +73,20 @@ def json_text(obj: Any, indent: int | None = None) -> str:
 
 
 def strict_json(obj: Any, path: str = "") -> tuple[Any, list[str]]:
-    """JSON types only, NaN/inf as None: ``(value, paths of the values made None)``."""
-    import math
+    """JSON types only, NaN/inf as None: ``(value, paths of the values made None)``.
 
-    import numpy as np
+    The walk of :func:`toolwatch.io._util.strict_json`, with whole arrays kept and any
+    other type refused (:func:`_json_default`).
+    """
+    from toolwatch.io._util import strict_json as walk
 
-    if isinstance(obj, np.ndarray):
-        obj = obj.tolist()
-    elif isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float):
-        return (obj, []) if math.isfinite(obj) else (None, [path or "."])
-    if obj is None or isinstance(obj, bool | int | str):
-        return obj, []
-    if isinstance(obj, Path):
-        return str(obj), []
-    if isinstance(obj, dict):
-        out: dict[str, Any] = {}
-        found: list[str] = []
-        for key, value in obj.items():
-            out[str(key)], sub = strict_json(value, f"{path}.{key}" if path else str(key))
-            found += sub
-        return out, found
-    if isinstance(obj, list | tuple):
-        items, found = [], []
-        for i, value in enumerate(obj):
-            item, sub = strict_json(value, f"{path}[{i}]")
-            items.append(item)
-            found += sub
-        return items, found
-    return strict_json(_json_default(obj), path)
+    return walk(obj, path, _json_leaf)
+
+
+def _json_leaf(obj: Any) -> Any:
+    if obj is None or isinstance(obj, bool | int | float | str):
+        return obj
+    return _json_default(obj)
 
 
 @contextmanager

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -104,28 +104,30 @@ def jsonable(value: Any) -> Any:
     return str(value)
 
 
-def strict_json(value: Any, path: str = "") -> tuple[Any, list[str]]:
+def strict_json(value: Any, path: str = "",
+                leaf: Callable[[Any], Any] = jsonable) -> tuple[Any, list[str]]:
     """A copy of ``value`` with NaN and infinite floats as None, and their paths.
 
     Paths read like ``"channels[0].rms"``. Dicts, lists and tuples are walked; other
-    values are returned as :func:`jsonable` makes them.
+    values are converted by ``leaf`` (default :func:`jsonable`), and walked again when it
+    gives a list or dict.
     """
     if isinstance(value, Mapping):
         out, paths = {}, []
         for k, v in value.items():
-            out[str(k)], sub = strict_json(v, f"{path}.{k}" if path else str(k))
+            out[str(k)], sub = strict_json(v, f"{path}.{k}" if path else str(k), leaf)
             paths += sub
         return out, paths
     if isinstance(value, list | tuple):
         items, paths = [], []
         for j, v in enumerate(value):
-            item, sub = strict_json(v, f"{path}[{j}]")
+            item, sub = strict_json(v, f"{path}[{j}]", leaf)
             items.append(item)
             paths += sub
         return items, paths
-    value = jsonable(value)
+    value = leaf(value)
     if isinstance(value, list | dict):
-        return strict_json(value, path)
+        return strict_json(value, path, leaf)
     if isinstance(value, float) and not math.isfinite(value):
         return None, [path]
     return value, []
