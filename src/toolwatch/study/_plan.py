@@ -118,7 +118,7 @@ def plan_tools(
             "segment": np.arange(n), "time": np.arange(n) * float(every),
             "wear": float(r.wear_um), "file": str(r.file), "warnings": None}))
     rows = pd.concat(frames, ignore_index=True)
-    mask = _evaluate(rows, train_where)
+    mask = train_mask(rows, train_where)
     plans: dict[str, ToolPlan] = {}
     for tool in dict.fromkeys(manifest["tool"].astype(str)):
         mine = (rows["tool"] == tool).to_numpy()
@@ -128,7 +128,8 @@ def plan_tools(
     return plans
 
 
-def _evaluate(rows: pd.DataFrame, train_where: str) -> np.ndarray:
+def train_mask(rows: pd.DataFrame, train_where: str) -> np.ndarray:
+    """The rows ``train_where`` selects, or a one-line error saying how to write it."""
     from toolwatch.study._extract import META_COLUMNS
 
     try:

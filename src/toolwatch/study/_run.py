@@ -24,7 +24,7 @@ from toolwatch.study._extract import (
 )
 from toolwatch.study._manifest import read_manifest
 from toolwatch.study._persist import FORMAT, load_study, save_study, software_versions
-from toolwatch.study._plan import check_tools
+from toolwatch.study._plan import check_tools, train_mask
 from toolwatch.study._spawn import pool_errors, refuse_in_spawned_import
 from toolwatch.study._table import alarm_rows, alternatives_table, table_ii
 from toolwatch.study._types import ChartTrace, Skipped, StudyResult
@@ -300,22 +300,7 @@ def _check_train_where(train_where: str, manifest: pd.DataFrame) -> None:
                           "round": manifest["round"], "segment": 0, "time": 0.0,
                           "wear": manifest["wear_um"], "file": manifest["file"],
                           "warnings": None})
-    _train_mask(probe, train_where)
-
-
-def _train_mask(meta: pd.DataFrame, train_where: str) -> np.ndarray:
-    try:
-        mask = meta.eval(train_where)
-    except Exception as exc:  # noqa: BLE001 - pandas raises many kinds for a bad expression
-        raise ToolwatchError(
-            f"train_where {train_where!r} is not a condition on the columns "
-            f"{', '.join(META_COLUMNS)} ({type(exc).__name__}: {exc}); write e.g. 'layer <= 2'"
-        ) from exc
-    mask = np.asarray(mask)
-    if mask.dtype != bool or mask.shape != (len(meta),):
-        raise ToolwatchError(f"train_where {train_where!r} does not give one true/false per "
-                             "segment; write a comparison such as 'layer <= 2'")
-    return mask
+    train_mask(probe, train_where)
 
 
 @dataclass
@@ -339,7 +324,7 @@ def _chart_task(tool: str, name: str, spec: Mapping[str, Any], features: pd.Data
         raise DataError(f"tool {tool} has no usable segment for the {spec['features']} "
                         "features (every round cut failed; the log lists why); fix the "
                         "recordings or leave the tool out of the manifest")
-    train = _train_mask(data, train_where)
+    train = train_mask(data, train_where)
     if not train.any():
         layers = sorted(set(features.loc[features["tool"] == tool, "layer"]))
         have = ", ".join(map(str, layers)) if layers else "none"
