@@ -206,7 +206,9 @@ def _do_loadmat(request: dict[str, Any]) -> dict[str, Any]:
         return {"error": f"{path.name} declares more data than it can hold (the MATLAB "
                          "parser ran out of memory); the file is damaged: save it again"}
     except Exception as exc:  # noqa: BLE001 - scipy raises many types on corrupt files
-        message = " ".join(str(exc).split())[:200]
+        from toolwatch.io._recording import one_line
+
+        message = one_line(exc)
         return {"error": f"{path.name} is a damaged MATLAB file ({type(exc).__name__}: "
                          f"{message}); save it again from MATLAB"}
     leaves: list[tuple[list[str], np.ndarray]] = []
@@ -245,7 +247,9 @@ def _do_dry_run(request: dict[str, Any]) -> dict[str, Any]:
         return {"error": f"{path.name} declares more data than it can hold; the file is "
                          "damaged: copy it again from its source"}
     except Exception as exc:  # noqa: BLE001 - any library failure is a damaged file
-        message = " ".join(str(exc).split())[:200]
+        from toolwatch.io._recording import one_line
+
+        message = one_line(exc)
         return {"error": f"{path.name} is a damaged {_WHAT[request['op']]} "
                          f"({type(exc).__name__}: {message}); copy it again from its source"}
     return {"ok": True}

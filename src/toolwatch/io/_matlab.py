@@ -17,7 +17,7 @@ import numpy as np
 
 from toolwatch._errors import FileFormatError
 from toolwatch.io._guard import loadmat
-from toolwatch.io._recording import ChannelSource, Source
+from toolwatch.io._recording import ChannelSource, Source, one_line
 from toolwatch.io._util import DT_KEYS, FS_KEYS, fs_from_attrs, fs_from_time, is_time_name
 
 
@@ -34,7 +34,7 @@ def open_mat(path: Path) -> Source:
         with open(path, "rb") as fh:
             major, minor = matfile_version(fh)
     except Exception as exc:  # noqa: BLE001 - scipy raises many types on short files
-        message = " ".join(str(exc).split())[:200]
+        message = one_line(exc)
         raise FileFormatError(
             f"{path.name} is not a MATLAB .mat file ({message}); save it again with save(...)"
         ) from exc
