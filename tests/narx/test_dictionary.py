@@ -286,3 +286,21 @@ def test_dictionary_exactly_at_max_bytes_is_allowed():
     with pytest.raises(ModelError, match=r"14 candidate terms x 98 samples = 10\.7 KiB, more "
                                          r"than the 10\.7 KiB allowed"):
         build_dictionary(u, y, 2, 2, 2, max_bytes=98 * 14 * 8 - 1)
+
+
+def test_power_of_two_scaling_equals_ldexp_down_to_subnormals():
+    """The product-sum route scales its signals by powers of two with a multiply; it must
+    give exactly ``np.ldexp``'s values, subnormal results included, and fall back to
+    ``ldexp`` where the factor itself is not representable."""
+    from toolwatch.narx._dictionary import _scale_by_powers_of_two
+
+    rng = np.random.default_rng(3)
+    magnitudes = np.array([1e-300, 1e300, 1.0, 1e-5, 1e-290, 1e10, 1e-310, 1e-320])
+    exponents = np.array([-3, -996, 0, -1022, 40, -1060, 1024, 1030])
+    rows = rng.standard_normal((8, 500)) * magnitudes[:, None]
+    got = rows.copy()
+    _scale_by_powers_of_two(got, exponents)
+    np.testing.assert_array_equal(got, np.ldexp(rows, exponents[:, None]))
+    one = rows[3].copy()
+    _scale_by_powers_of_two(one, np.array(-1070))
+    np.testing.assert_array_equal(one, np.ldexp(rows[3], -1070))

@@ -507,12 +507,27 @@ def lagged_gram(
     depth, var, is_column, pair, column = _product_plan(n_base, int(degree), bool(constant))
     base, lag = _lagged_base(ua, ya, int(ny), int(nu))  # a fresh array: scaled in place
     shift = _exponents(base)
-    np.ldexp(base, -shift[:, None], out=base)
-    target = ya[lag:]
+    _scale_by_powers_of_two(base, -shift)
+    target = ya[lag:].copy()
     shift_y = int(_exponents(target))
-    sums, sums_y = _product_sums(base, np.ldexp(target, -shift_y), depth, var, is_column,
+    _scale_by_powers_of_two(target, np.array(-shift_y))
+    sums, sums_y = _product_sums(base, target, depth, var, is_column,
                                  2 * int(degree), 512, shift, shift_y)
     return sums[pair], sums_y[column]
+
+
+def _scale_by_powers_of_two(rows: np.ndarray, exponents: np.ndarray) -> None:
+    """``rows *= 2**exponents`` in place (one exponent per row, or one for a 1-D array):
+    the same values as ``np.ldexp`` (a product by a power of two is exact or, in the
+    subnormal range, correctly rounded, as ``ldexp`` is), at a multiply's cost instead of
+    ``ldexp``'s per-element call (2 ms against 0.1 ms for 400 000 values). Exponents whose
+    power of two is not a normal or subnormal double fall back to ``ldexp``."""
+    with np.errstate(over="ignore", under="ignore"):
+        factors = np.ldexp(1.0, exponents)
+    if not (np.all(np.isfinite(factors)) and np.all(factors > 0.0)):
+        np.ldexp(rows, exponents if rows.ndim == 1 else exponents[:, None], out=rows)
+        return
+    rows *= factors if rows.ndim == 1 else factors[:, None]
 
 
 def _exponents(rows: np.ndarray) -> np.ndarray:
@@ -540,6 +555,57 @@ def _times_sum(out: np.ndarray, a: np.ndarray, b: np.ndarray,
     return acc
 
 
+@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
+def _leaves4(
+    a: np.ndarray, b: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray,
+    c3: np.ndarray, n: int,
+) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
+    """``Σ p`` and ``Σ p c_i`` for ``p = a b``: a node one degree below the top and four of
+    its leaves in one pass (``p`` stays in a register instead of being stored and read back
+    once per leaf)."""
+    s = 0.0
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    for t in range(n):
+        p = a[t] * b[t]
+        s += p
+        s0 += p * c0[t]
+        s1 += p * c1[t]
+        s2 += p * c2[t]
+        s3 += p * c3[t]
+    return s, s0, s1, s2, s3
+
+
+@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
+def _leaves2(a: np.ndarray, b: np.ndarray, c0: np.ndarray, c1: np.ndarray,
+             n: int) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """:func:`_leaves4` for two leaves."""
+    s = 0.0
+    s0 = 0.0
+    s1 = 0.0
+    for t in range(n):
+        p = a[t] * b[t]
+        s += p
+        s0 += p * c0[t]
+        s1 += p * c1[t]
+    return s, s0, s1
+
+
+@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
+def _leaves1(a: np.ndarray, b: np.ndarray, c0: np.ndarray,
+             n: int) -> tuple[float, float]:  # pragma: no cover - compiled
+    """:func:`_leaves4` for one leaf."""
+    s = 0.0
+    s0 = 0.0
+    for t in range(n):
+        p = a[t] * b[t]
+        s += p
+        s0 += p * c0[t]
+    return s, s0
+
+
 @numba.njit(fastmath={"reassoc", "contract"}, cache=True)
 def _product_sums(
     base: np.ndarray, target: np.ndarray, depth: np.ndarray, var: np.ndarray,
@@ -550,6 +616,13 @@ def _product_sums(
 
     ``base`` and ``target`` come scaled by ``2^-shift`` and ``2^-shift_y``; each sum is
     scaled back by its factors' powers of two at the end (exact: powers of two).
+
+    A monomial one degree below the top that is not a column is never stored: its leaves
+    (the top-degree monomials under it, the next ``n_base - var`` entries of the
+    depth-first order, last factors ``var .. n_base - 1``) are summed with it in passes of
+    up to four (:func:`_leaves4`), each product formed once per pass and kept in a
+    register. More than half of the monomials are such leaves (1716 of 3003 for eight
+    signals at degree 3), and each now costs one load per row instead of two.
     """
     n_base, n = base.shape
     count = depth.shape[0]
@@ -569,14 +642,44 @@ def _product_sums(
         sums[0] += b
         if is_column[0]:
             sums_y[0] += _dot(stack[0], chunk_y, b)
-        for k in range(1, count):
+        k = 1
+        while k < count:
             d = depth[k]
+            if d == top - 1 and not is_column[k]:
+                a = stack[d - 1]
+                f = chunk[var[k]]
+                w = var[k]
+                leaf = k + 1
+                node = 0.0
+                while n_base - w >= 4:
+                    node, s0, s1, s2, s3 = _leaves4(a, f, chunk[w], chunk[w + 1], chunk[w + 2],
+                                                    chunk[w + 3], b)
+                    sums[leaf] += s0
+                    sums[leaf + 1] += s1
+                    sums[leaf + 2] += s2
+                    sums[leaf + 3] += s3
+                    leaf += 4
+                    w += 4
+                if n_base - w >= 2:
+                    node, s0, s1 = _leaves2(a, f, chunk[w], chunk[w + 1], b)
+                    sums[leaf] += s0
+                    sums[leaf + 1] += s1
+                    leaf += 2
+                    w += 2
+                if n_base - w == 1:
+                    node, s0 = _leaves1(a, f, chunk[w], b)
+                    sums[leaf] += s0
+                    leaf += 1
+                sums[k] += node
+                k = leaf
+                continue
             if d == top:
                 sums[k] += _dot(stack[d - 1], chunk[var[k]], b)
             else:
                 sums[k] += _times_sum(stack[d], stack[d - 1], chunk[var[k]], b)
                 if is_column[k]:
                     sums_y[k] += _dot(stack[d], chunk_y, b)
+            k += 1
     power = np.zeros(top + 1, dtype=np.int64)  # power of two of the monomial at each degree
     sums_y[0] = math.ldexp(sums_y[0], shift_y)
     for k in range(1, count):
