@@ -27,9 +27,11 @@ of the process and everything it waited for (``RUSAGE_CHILDREN``), median of 3:
 plus one call of a cached numba kernel (numba's own first-use cost), ``toolwatch --help``,
 and ``toolwatch extract`` on a 1-s and a 61-s recording (one snapshot a second), as
 shipped (a pool of one worker process per core) and with ``--workers 1`` (extracted in
-the command's own process): the 61-s run minus the 1-s run over 60 is the CLI's cost per
-extra snapshot, the 1-s run minus that is the start-up. With the pool, the long run also
-pays the second worker's warm-up, which the 1-s run (one task) does not.
+the command's own process), and on a 121-s recording: the 121-s run minus the 61-s run
+over 60 is the CLI's cost per extra snapshot with every worker warm (with the pool, the
+1-s run starts one worker's work only and the 61-s run also pays the second worker's
+warm-up: the 61-s minus 1-s figure, also reported, includes it), the 1-s run minus that
+is the start-up.
 """
 
 from __future__ import annotations
@@ -268,7 +270,7 @@ def startup(folder: Path) -> dict[str, Any]:
     py = sys.executable
     cli = [py, "-m", "toolwatch"]
     files = {}
-    for seconds in (1, LONG_S):
+    for seconds in (1, LONG_S, 2 * LONG_S - 1):
         files[seconds] = folder / f"startup{seconds}.tdms"
         _write_tdms(files[seconds], long_recording(float(seconds), block=min(10.0, seconds),
                                                    seed=20), FS)
@@ -292,12 +294,16 @@ def startup(folder: Path) -> dict[str, Any]:
                    "--every", "1", "--overwrite"]
             runs[seconds] = _child_cpu(cmd + ([] if workers is None else
                                               ["--workers", str(workers)]))
-        per_cpu = (runs[LONG_S]["cpu_s"] - runs[1]["cpu_s"]) / (LONG_S - 1)
-        per_wall = (runs[LONG_S]["wall_s"] - runs[1]["wall_s"]) / (LONG_S - 1)
+        longer = 2 * LONG_S - 1
+        per_cpu = (runs[longer]["cpu_s"] - runs[LONG_S]["cpu_s"]) / (longer - LONG_S)
+        per_wall = (runs[longer]["wall_s"] - runs[LONG_S]["wall_s"]) / (longer - LONG_S)
         out[f"extract_{key}"] = {
             "one_second_file": runs[1], f"{LONG_S}_second_file": runs[LONG_S],
+            f"{longer}_second_file": runs[longer],
             "cpu_ms_per_extra_snapshot": 1e3 * per_cpu,
             "wall_ms_per_extra_snapshot": 1e3 * per_wall,
+            "cpu_ms_per_extra_snapshot_incl_second_warm_up":
+                1e3 * (runs[LONG_S]["cpu_s"] - runs[1]["cpu_s"]) / (LONG_S - 1),
             "startup_cpu_s": runs[1]["cpu_s"] - per_cpu,
             "startup_wall_s": runs[1]["wall_s"] - per_wall,
         }
