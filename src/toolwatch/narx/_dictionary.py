@@ -6,9 +6,9 @@ import math
 from functools import lru_cache
 from itertools import combinations_with_replacement
 
-import numba
 import numpy as np
 
+from toolwatch._aot import kernel
 from toolwatch._checks import as_signal, check_same_length
 from toolwatch._errors import DataError, ModelError
 from toolwatch.narx._model import Term
@@ -16,6 +16,9 @@ from toolwatch.narx._model import Term
 __all__ = ["DEFAULT_MAX_BYTES", "PRODUCT_SUMS_MAX", "build_dictionary", "candidate_terms",
            "dictionary_columns", "dictionary_gram", "lagged_gram", "n_candidates",
            "product_sums_count", "product_sums_plannable"]
+
+#: The compiled loops of the product-sum plan and sums (``narx/_kernels.py``), AOT or JIT.
+_walk, _pair_ranks, _product_sums = (kernel(k) for k in ("walk", "pair_ranks", "product_sums"))
 
 DEFAULT_MAX_BYTES = 2 * 1024**3
 """Largest dictionary matrix (bytes) :func:`build_dictionary` allocates unless told more."""
@@ -376,63 +379,6 @@ def _product_plan(n_base: int, degree: int, constant: bool) -> tuple[np.ndarray,
     return depth, var, is_column, pair, column
 
 
-@numba.njit(cache=True)
-def _walk(n_base: int, top: int, count: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
-    """Degree and last factor of every monomial of degree <= ``top``, depth first: the
-    non-decreasing factor sequences in lexicographic order, each prefix first."""
-    depth = np.empty(count, dtype=np.int64)
-    var = np.empty(count, dtype=np.int64)
-    seq = np.zeros(top + 1, dtype=np.int64)
-    depth[0], var[0] = 0, -1
-    d, k = 0, 1
-    while True:
-        if d < top:  # first child: repeat the last factor (or the first signal)
-            seq[d] = seq[d - 1] if d > 0 else 0
-            d += 1
-        else:  # next sibling, climbing while the last factor is the last signal
-            while d > 0 and seq[d - 1] == n_base - 1:
-                d -= 1
-            if d == 0:
-                break
-            seq[d - 1] += 1
-        depth[k], var[k] = d, seq[d - 1]
-        k += 1
-    return depth, var
-
-
-@numba.njit(inline="always")
-def _merged_rank(factors: np.ndarray, i: int, li: int, j: int, lj: int,
-                 before: np.ndarray) -> int:  # pragma: no cover - compiled
-    """Position in :func:`_walk`'s order of the product of the first ``li`` factors of row
-    ``i`` and the first ``lj`` of row ``j``: merge the two sorted lists and add, factor by
-    factor, one step down and the subtrees skipped at that depth (``before``)."""
-    a, b, rank, prev = 0, 0, 0, 0
-    for k in range(li + lj):
-        if b >= lj or (a < li and factors[i, a] <= factors[j, b]):
-            s = factors[i, a]
-            a += 1
-        else:
-            s = factors[j, b]
-            b += 1
-        rank += 1 + before[k + 1, s] - before[k + 1, prev]
-        prev = s
-    return rank
-
-
-@numba.njit(cache=True)
-def _pair_ranks(factors: np.ndarray, lengths: np.ndarray, before: np.ndarray,
-                pair: np.ndarray, column: np.ndarray) -> None:  # pragma: no cover
-    """Position in :func:`_walk`'s order of each column's monomial and of each product of
-    two columns (:func:`_merged_rank`)."""
-    m = factors.shape[0]
-    for i in range(m):
-        column[i] = _merged_rank(factors, i, lengths[i], i, 0, before)
-        for j in range(i, m):
-            rank = _merged_rank(factors, i, lengths[i], j, lengths[j], before)
-            pair[i, j] = rank
-            pair[j, i] = rank
-
-
 def product_sums_count(n_base: int, degree: int) -> int:
     """Number of monomials of degree 0..2ℓ in ``n_base`` signals: ``C(n_base + 2ℓ, 2ℓ)``."""
     return math.comb(n_base + 2 * degree, 2 * degree)
@@ -534,158 +480,3 @@ def _exponents(rows: np.ndarray) -> np.ndarray:
     """Per row (along the last axis), the power of two that brings its largest magnitude
     into [0.5, 1)."""
     return np.frexp(np.abs(rows).max(axis=-1))[1].astype(np.int64)
-
-
-@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
-def _dot(a: np.ndarray, b: np.ndarray, n: int) -> float:  # pragma: no cover - compiled
-    acc = 0.0
-    for t in range(n):
-        acc += a[t] * b[t]
-    return acc
-
-
-@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
-def _times_sum(out: np.ndarray, a: np.ndarray, b: np.ndarray,
-               n: int) -> float:  # pragma: no cover - compiled
-    acc = 0.0
-    for t in range(n):
-        p = a[t] * b[t]
-        out[t] = p
-        acc += p
-    return acc
-
-
-@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
-def _leaves4(
-    a: np.ndarray, b: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray,
-    c3: np.ndarray, n: int,
-) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
-    """``Σ p`` and ``Σ p c_i`` for ``p = a b``: a node one degree below the top and four of
-    its leaves in one pass (``p`` stays in a register instead of being stored and read back
-    once per leaf)."""
-    s = 0.0
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    s3 = 0.0
-    for t in range(n):
-        p = a[t] * b[t]
-        s += p
-        s0 += p * c0[t]
-        s1 += p * c1[t]
-        s2 += p * c2[t]
-        s3 += p * c3[t]
-    return s, s0, s1, s2, s3
-
-
-@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
-def _leaves2(a: np.ndarray, b: np.ndarray, c0: np.ndarray, c1: np.ndarray,
-             n: int) -> tuple[float, float, float]:  # pragma: no cover - compiled
-    """:func:`_leaves4` for two leaves."""
-    s = 0.0
-    s0 = 0.0
-    s1 = 0.0
-    for t in range(n):
-        p = a[t] * b[t]
-        s += p
-        s0 += p * c0[t]
-        s1 += p * c1[t]
-    return s, s0, s1
-
-
-@numba.njit(fastmath={"reassoc", "contract"}, inline="always")
-def _leaves1(a: np.ndarray, b: np.ndarray, c0: np.ndarray,
-             n: int) -> tuple[float, float]:  # pragma: no cover - compiled
-    """:func:`_leaves4` for one leaf."""
-    s = 0.0
-    s0 = 0.0
-    for t in range(n):
-        p = a[t] * b[t]
-        s += p
-        s0 += p * c0[t]
-    return s, s0
-
-
-@numba.njit(fastmath={"reassoc", "contract"}, cache=True)
-def _product_sums(
-    base: np.ndarray, target: np.ndarray, depth: np.ndarray, var: np.ndarray,
-    is_column: np.ndarray, top: int, block: int, shift: np.ndarray, shift_y: int,
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """Sums over the rows of every monomial of :func:`_product_plan`, and of each column
-    monomial times ``target``; rows in blocks of ``block`` (see :func:`lagged_gram`).
-
-    ``base`` and ``target`` come scaled by ``2^-shift`` and ``2^-shift_y``; each sum is
-    scaled back by its factors' powers of two at the end (exact: powers of two).
-
-    A monomial one degree below the top that is not a column is never stored: its leaves
-    (the top-degree monomials under it, the next ``n_base - var`` entries of the
-    depth-first order, last factors ``var .. n_base - 1``) are summed with it in passes of
-    up to four (:func:`_leaves4`), each product formed once per pass and kept in a
-    register. More than half of the monomials are such leaves (1716 of 3003 for eight
-    signals at degree 3), and each now costs one load per row instead of two.
-    """
-    n_base, n = base.shape
-    count = depth.shape[0]
-    sums = np.zeros(count)
-    sums_y = np.zeros(count)
-    stack = np.empty((top, block))
-    chunk = np.empty((n_base, block))
-    chunk_y = np.empty(block)
-    for t0 in range(0, n, block):
-        b = min(block, n - t0)
-        for v in range(n_base):
-            for t in range(b):
-                chunk[v, t] = base[v, t0 + t]
-        for t in range(b):
-            chunk_y[t] = target[t0 + t]
-            stack[0, t] = 1.0
-        sums[0] += b
-        if is_column[0]:
-            sums_y[0] += _dot(stack[0], chunk_y, b)
-        k = 1
-        while k < count:
-            d = depth[k]
-            if d == top - 1 and not is_column[k]:
-                a = stack[d - 1]
-                f = chunk[var[k]]
-                w = var[k]
-                leaf = k + 1
-                node = 0.0
-                while n_base - w >= 4:
-                    node, s0, s1, s2, s3 = _leaves4(a, f, chunk[w], chunk[w + 1], chunk[w + 2],
-                                                    chunk[w + 3], b)
-                    sums[leaf] += s0
-                    sums[leaf + 1] += s1
-                    sums[leaf + 2] += s2
-                    sums[leaf + 3] += s3
-                    leaf += 4
-                    w += 4
-                if n_base - w >= 2:
-                    node, s0, s1 = _leaves2(a, f, chunk[w], chunk[w + 1], b)
-                    sums[leaf] += s0
-                    sums[leaf + 1] += s1
-                    leaf += 2
-                    w += 2
-                if n_base - w == 1:
-                    node, s0 = _leaves1(a, f, chunk[w], b)
-                    sums[leaf] += s0
-                    leaf += 1
-                sums[k] += node
-                k = leaf
-                continue
-            if d == top:
-                sums[k] += _dot(stack[d - 1], chunk[var[k]], b)
-            else:
-                sums[k] += _times_sum(stack[d], stack[d - 1], chunk[var[k]], b)
-                if is_column[k]:
-                    sums_y[k] += _dot(stack[d], chunk_y, b)
-            k += 1
-    power = np.zeros(top + 1, dtype=np.int64)  # power of two of the monomial at each degree
-    sums_y[0] = math.ldexp(sums_y[0], shift_y)
-    for k in range(1, count):
-        d = depth[k]
-        power[d] = power[d - 1] + shift[var[k]]
-        sums[k] = math.ldexp(sums[k], power[d])
-        if is_column[k]:
-            sums_y[k] = math.ldexp(sums_y[k], power[d] + shift_y)
-    return sums, sums_y

@@ -9,10 +9,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
-from scipy import linalg
 
+from toolwatch._aot import kernel
 from toolwatch._checks import check_signal_pair
 from toolwatch._errors import DataError, ModelError
 from toolwatch.narx._dictionary import (
@@ -28,6 +27,9 @@ from toolwatch.narx._model import NarxModel, Term, _lag_matrix
 __all__ = ["LambdaSearch", "identify", "ridge", "search_lambda"]
 
 logger = logging.getLogger(__name__)
+
+#: The free runs of the λ search (``narx/_kernels.py``), AOT-compiled or JIT.
+_free_run_errors = kernel("free_run_errors")
 
 #: Default range of the relative ridge penalty ``λ / σ_max(W)²`` searched by DE.
 LAM_BOUNDS = (1e-12, 1e-2)
@@ -80,6 +82,8 @@ class _Svd:
     """SVD of W = QR from R and Qᵀy (W = Q U_r S Vᵀ): each λ then costs O(M0²)."""
 
     def __init__(self, r: np.ndarray, qty: np.ndarray) -> None:
+        from scipy import linalg  # here: not on the import path
+
         u_r, s, vt = linalg.svd(r, full_matrices=False, check_finite=False,
                                 lapack_driver="gesdd")
         self.s, self.vt = s, vt
@@ -104,48 +108,6 @@ class _Svd:
             keep = s > s[0] * len(s) * np.finfo(float).eps if len(s) else s > 0
             f = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
         return np.asarray(self.vt.T @ (f * self.uty))
-
-
-@numba.njit(cache=True)
-def _free_run_errors(
-    drive: np.ndarray, u_part: np.ndarray, y: np.ndarray, coef: np.ndarray,
-    ylag: np.ndarray, n0: int, limit: float,
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """Free runs of ``K`` parameter vectors on the held-out part, scored as they go.
-
-    Run ``r`` adds to the input-only part ``drive[r, t]`` the output terms
-    ``coef[r, k] · u_part[t, k] · Π_j ŷ(t - ylag[k, j])`` (``u_part`` the input factors of
-    each output term, ``ylag`` its output lags, 0-padded), starting from the measured
-    outputs ``y[:n0]``, and sums ``(ŷ(t) - y(t))²`` over ``t >= n0``. A run stops as soon
-    as ``|ŷ| > limit``: it is then unbounded and its error inf. Returns the sums and the
-    boundedness flags.
-    """
-    n_runs, n = drive.shape
-    n_terms, width = ylag.shape
-    sse = np.zeros(n_runs)
-    bounded = np.ones(n_runs, dtype=np.bool_)
-    yhat = np.empty(n)
-    for r in range(n_runs):
-        for t in range(n):
-            if t < n0:
-                yhat[t] = y[t]
-                continue
-            acc = drive[r, t]
-            for k in range(n_terms):
-                v = coef[r, k] * u_part[t, k]
-                for j in range(width):
-                    lag = ylag[k, j]
-                    if lag == 0:
-                        break
-                    v *= yhat[t - lag] if t >= lag else 0.0
-                acc += v
-            if not abs(acc) <= limit:
-                bounded[r] = False
-                sse[r] = np.inf
-                break
-            yhat[t] = acc
-            sse[r] += (acc - y[t]) ** 2
-    return sse, bounded
 
 
 @dataclass(frozen=True)

@@ -6,10 +6,9 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numba
 import numpy as np
-from scipy import linalg
 
+from toolwatch._aot import kernel
 from toolwatch._checks import check_signal_pair
 from toolwatch._errors import DataError, ModelError
 from toolwatch.narx._dictionary import (
@@ -27,6 +26,9 @@ from toolwatch.narx._dictionary import (
 __all__ = ["CRITERIA", "FrolsResult", "frols", "frols_signals", "information_criterion"]
 
 CRITERIA = ("aic", "bic", "fpe")
+
+#: The FROLS selection loop (``narx/_kernels.py``), AOT-compiled or JIT.
+_select = kernel("select")
 
 #: On the dictionary route, above this many multiply-adds (rows x candidates²) DᵀD is
 #: formed from the dictionary's shift structure (:func:`dictionary_gram`); below it its
@@ -186,6 +188,8 @@ def frols(
     # Gram matrix DᵀD, formed once (Korenberg's fast orthogonal search); BLAS syrk fills
     # its upper triangle, and only the rows of the selected candidates are ever read
     if gram is None:
+        from scipy import linalg  # here: scipy.linalg is not on narx's import path
+
         gram = linalg.blas.dsyrk(1.0, np.asfortranarray(D), trans=1)
     elif np.shape(gram) != (m, m):
         raise DataError(f"gram must be DᵀD of shape {(m, m)}, got {np.shape(gram)}")
@@ -326,7 +330,9 @@ def _frols_gram(
     m = gram.shape[0]
     n = len(y)
     cap = min(m, n - 1) if max_terms is None else min(int(max_terms), m, n - 1)
-    chosen_arr, err_steps = _select(gram, dty, yy, cap, collinear_tol,
+    chosen_arr, err_steps = _select(np.ascontiguousarray(gram, dtype=float),
+                                    np.ascontiguousarray(dty, dtype=float), yy, cap,
+                                    collinear_tol,
                                     -1.0 if err_tol is None else float(err_tol))
     chosen = [int(i) for i in chosen_arr]
     crit_values: list[float] = []
@@ -341,70 +347,9 @@ def _frols_gram(
     lo, hi = np.minimum.outer(idx, idx), np.maximum.outer(idx, idx)
     r, qty = _qr_project(columns(idx), y, gram[lo, hi], overwrite=True)
     err = qty * qty / max(yy, float(qty @ qty))
-    coef = linalg.solve_triangular(r, qty, check_finite=False) if len(idx) else np.zeros(0)
+    coef = _solve_upper(r, qty) if len(idx) else np.zeros(0)
     return FrolsResult(indices=idx, err=err, coef=coef, criterion=criterion,
                        criterion_values=np.array(crit_values), n_samples=n, r=r, qty=qty)
-
-
-@numba.njit(cache=True)
-def _select(
-    gram: np.ndarray, dty: np.ndarray, yy: float, cap: int, collinear_tol: float,
-    err_tol: float,
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """The FROLS selection loop on the upper triangle of ``DᵀD`` (see :func:`frols`).
-
-    Returns the selected columns and the ERR of each at its step; stops after ``cap``
-    terms, when no candidate is left outside the span of the selected ones, or (with
-    ``err_tol >= 0``) once ``1 - ΣERR <= err_tol``.
-    """
-    m = gram.shape[0]
-    norms = np.empty(m)
-    alive = np.empty(m, dtype=np.bool_)
-    for i in range(m):
-        norms[i] = math.sqrt(gram[i, i])
-        alive[i] = norms[i] > 0.0
-        if not alive[i]:
-            norms[i] = 1.0
-    root_yy = math.sqrt(yy)
-    g = np.empty(m)  # correlation of each candidate's orthogonal part with y
-    delta = np.empty(m)  # squared norm of each candidate's orthogonal part (normalised)
-    for i in range(m):
-        g[i] = dty[i] / norms[i] / root_yy
-        delta[i] = 1.0 if alive[i] else 0.0
-    rows = np.zeros((cap, m))
-    chosen = np.empty(cap, dtype=np.int64)
-    errs = np.empty(cap)
-    err_sum = 0.0
-    k = 0
-    while k < cap:
-        s = -1
-        best = -1.0
-        for i in range(m):
-            if alive[i] and delta[i] > collinear_tol:
-                e = g[i] * g[i] / delta[i]
-                if e > best:
-                    best, s = e, i
-        if s < 0:
-            break
-        chosen[k] = s
-        errs[k] = best
-        err_sum += best
-        alive[s] = False
-        root = math.sqrt(delta[s])
-        g_s = g[s] / root
-        for i in range(m):
-            # C[s, i] = G[s, i] / (‖d_s‖ ‖d_i‖), from the stored upper triangle
-            c = (gram[s, i] if s <= i else gram[i, s]) / (norms[s] * norms[i])
-            for j in range(k):
-                c -= rows[j, s] * rows[j, i]
-            r = c / root
-            rows[k, i] = r
-            delta[i] -= r * r
-            g[i] -= r * g_s
-        k += 1
-        if err_tol >= 0.0 and 1.0 - err_sum <= err_tol:
-            break
-    return chosen[:k], errs[:k]
 
 
 def qr_project(W: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -427,6 +372,8 @@ def _qr_project(
     W: np.ndarray, y: np.ndarray, gram_w: np.ndarray | None, *, overwrite: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`qr_project` given ``WᵀW`` (if known); ``overwrite``: ``W`` may be overwritten."""
+    from scipy import linalg  # here: scipy.linalg is not on narx's import path
+
     k = W.shape[1]
     if k == 0:
         return np.zeros((0, 0)), np.zeros(0)
@@ -450,7 +397,16 @@ def _qr_project(
 
 def _householder(W: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``R`` and ``Qᵀy`` by Householder QR (LAPACK ``geqrf``, ``ormqr``)."""
+    from scipy import linalg
+
     k = W.shape[1]
     (qr, tau), r = linalg.qr(W, mode="raw", check_finite=False)
     qty = linalg.lapack.dormqr("L", "T", qr, tau, y[:, None], lwork=max(1, k * 64))[0]
     return np.triu(r[:k]), qty[:k, 0]
+
+
+def _solve_upper(r: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``R⁻¹ b`` for upper triangular ``R`` (LAPACK ``trtrs`` through SciPy)."""
+    from scipy import linalg
+
+    return np.asarray(linalg.solve_triangular(r, b, check_finite=False))

@@ -17,12 +17,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
 
+from toolwatch._aot import kernel
 from toolwatch._errors import ModelError
 
 FORMAT = "toolwatch.narx/1"
+
+#: The free-run simulation loop (``narx/_kernels.py``), AOT-compiled or JIT.
+_simulate_kernel = kernel("simulate")
 
 
 @dataclass(frozen=True, order=True)
@@ -80,40 +83,6 @@ class Term:
                     shifted[lag:] = sig[: n - lag]
                 out *= shifted
         return out
-
-
-@numba.njit(cache=True)
-def _simulate_kernel(
-    u: np.ndarray, coef: np.ndarray, ylag: np.ndarray, ulag: np.ndarray, y0: np.ndarray
-) -> np.ndarray:  # pragma: no cover - compiled
-    n = u.shape[0]
-    k_terms = coef.shape[0]
-    lead = max(ylag.max(), ulag.max(), 0)
-    # the signals behind `lead` zeros: x(t - l) = x_pad[lead + t - l], no test for t < l
-    y = np.zeros(lead + n)
-    u_pad = np.zeros(lead + n)
-    u_pad[lead:] = u
-    n0 = y0.shape[0]
-    for t in range(n):
-        if t < n0:
-            y[lead + t] = y0[t]
-            continue
-        acc = 0.0
-        for k in range(k_terms):
-            v = coef[k]
-            for j in range(ylag.shape[1]):
-                lag = ylag[k, j]
-                if lag == 0:
-                    break
-                v *= y[lead + t - lag]
-            for j in range(ulag.shape[1]):
-                lag = ulag[k, j]
-                if lag == 0:
-                    break
-                v *= u_pad[lead + t - lag]
-            acc += v
-        y[lead + t] = acc
-    return y[lead:].copy()
 
 
 def _lag_matrix(lag_lists: Sequence[tuple[int, ...]]) -> np.ndarray:
@@ -253,7 +222,7 @@ class NarxModel:
         """Free-run simulation driven by ``u`` (past outputs are the model's own).
 
         ``y0`` optionally fixes the first ``len(y0)`` outputs (e.g. measured values);
-        otherwise the system starts from rest. Compiled with numba: one pass, O(n M0).
+        otherwise the system starts from rest. A compiled loop: one pass, O(n M0).
         """
         u = np.ascontiguousarray(u, dtype=float).reshape(-1)
         init = np.zeros(0) if y0 is None else np.ascontiguousarray(y0, dtype=float).reshape(-1)
@@ -262,7 +231,8 @@ class NarxModel:
         ylag = _lag_matrix([t.y_lags for t in self.terms])
         ulag = _lag_matrix([t.u_lags for t in self.terms])
         with np.errstate(all="ignore"):
-            return _simulate_kernel(u, self.coef, ylag, ulag, init)
+            return _simulate_kernel(u, np.ascontiguousarray(self.coef, dtype=float), ylag,
+                                    ulag, init)
 
     # ------------------------------------------------------------------ reporting
     def summary(self) -> str:
