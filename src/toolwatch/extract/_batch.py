@@ -9,7 +9,7 @@ import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, overload
+from typing import Any, overload
 
 from toolwatch._errors import DataError
 from toolwatch.extract._summary import ExtractionSummary, _reason, warning_summary
@@ -26,9 +26,6 @@ from toolwatch.extract._worker import (
 from toolwatch.features._base import FeatureExtractor
 from toolwatch.features._table import META_COLUMNS
 from toolwatch.parallel import Executor, SerialExecutor
-
-if TYPE_CHECKING:
-    pass
 
 __all__ = ["extract_features", "make_executor", "make_extractor"]
 
@@ -224,7 +221,6 @@ def _extract_sets(
     overwrite: bool,
     flush_every: int,
 ) -> dict[str, ExtractionSummary]:
-    import pandas as pd
     started = time.perf_counter()
     if not files:
         raise DataError("no recordings given; pass one or more files to extract")
@@ -287,21 +283,20 @@ def _extract_sets(
         for path, reason in unreadable:
             table.add(path, None, math.nan, _Outcome(None, reason))
         table.flush()
-        meta, _ = table.merge()
-        failed = meta[meta["status"] != "ok"]
-        rows = meta["segment"].notna().to_numpy()
+        rows = table.merge()
+        errors, texts = rows.column("error"), rows.column("warnings")
+        failed = [i for i, status in enumerate(rows.status) if status != "ok"]
+        segments = [i for i, k in enumerate(rows.segment) if k is not None]
         summaries[name] = ExtractionSummary(
-            output=table.output, n_files=len(resolved), n_segments=len(meta),
+            output=table.output, n_files=len(resolved), n_segments=len(rows.file),
             n_skipped=table.n_skipped, n_extracted=table.n_extracted,
             n_failed=table.n_failed,
-            failures=[{"file": str(f), "segment": None if pd.isna(s) else int(s),
-                       "error": str(e)}
-                      for f, s, e in zip(failed["file"], failed["segment"], failed["error"],
-                                         strict=True)],
-            warnings=warning_summary(list(meta["warnings"].astype(object)[rows]),
-                                     [f"{Path(str(f)).name} segment {int(k)}" for f, k in
-                                      zip(meta["file"][rows], meta["segment"][rows],
-                                          strict=True)]),
+            failures=[{"file": str(rows.file[i]), "segment": rows.segment[i],
+                       "error": "<NA>" if errors[i] is None else str(errors[i])}
+                      for i in failed],
+            warnings=warning_summary([texts[i] for i in segments],
+                                     [f"{Path(str(rows.file[i])).name} segment "
+                                      f"{rows.segment[i]}" for i in segments]),
             elapsed=time.perf_counter() - started,
         )
     return summaries

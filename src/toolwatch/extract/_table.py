@@ -1,23 +1,61 @@
-"""One feature set's output table: rows done before, this run's part files, the merge."""
+"""One feature set's output table: rows done before, this run's part files, the merge.
+
+The rows go from the workers to Parquet with pyarrow alone: part files are built from
+Python values (:func:`toolwatch.features._table.meta_table`, the types
+:func:`~toolwatch.features.write_features` gives the same values in a DataFrame) and
+merged as Arrow tables, so a batch run does not import pandas. Tables whose columns are
+not what this version writes (an older table, an extra column typed otherwise in an
+earlier run) are combined by the DataFrame route instead, which gives them today's types.
+"""
 
 from __future__ import annotations
 
 import math
 import shutil
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from toolwatch._errors import DataError
 from toolwatch.extract._worker import _Outcome
-from toolwatch.features import read_features, read_features_config, write_features
+from toolwatch.features._arrow import float_array
 from toolwatch.features._base import FeatureExtractor
-from toolwatch.features._table import META_COLUMNS
+from toolwatch.features._table import (
+    META_COLUMNS,
+    meta_table,
+    read_arrow,
+    read_features_config,
+    write_arrow,
+    write_table,
+)
 
-if TYPE_CHECKING:
-    import pandas as pd
+#: Arrow type names of the metadata columns a table of this version has, in this order.
+_ARROW_META = {**{c: {"string": "large_string", "int64": "int64", "float64": "double"}[k]
+                  for c, k in META_COLUMNS.items()}, "warnings": "large_string"}
+#: Arrow types of further metadata columns that read and write back unchanged.
+_ARROW_EXTRA = {"large_string", "double", "int64", "bool", "null"}
+
+
+class _Rows:
+    """Rows of a feature table as an Arrow table, with the columns the batch reads."""
+
+    def __init__(self, table: Any) -> None:
+        self.table = table
+        self.file: list[Any] = table.column("file").to_pylist()
+        self.segment: list[int | None] = table.column("segment").to_pylist()
+        self.status: list[Any] = table.column("status").to_pylist()
+
+    def column(self, name: str) -> list[Any]:
+        return list(self.table.column(name).to_pylist())
+
+    def take(self, index: np.ndarray) -> _Rows:
+        import pyarrow as pa
+
+        index = np.ascontiguousarray(index, dtype=np.int64)
+        return _Rows(self.table.take(
+            pa.Array.from_buffers(pa.int64(), index.size, [None, pa.py_buffer(index)])))
 
 
 class _Table:
@@ -47,9 +85,10 @@ class _Table:
         if overwrite:
             self.output.unlink(missing_ok=True)
             shutil.rmtree(self.parts, ignore_errors=True)
-        meta, _ = self._load_previous()
-        ok = meta[meta["status"] == "ok"]
-        self.done = set(zip(ok["file"].astype(str), ok["segment"].astype(int), strict=True))
+        rows = self._load_previous()
+        self.done = {(str(f), int(k)) for f, k, s in
+                     zip(rows.file, rows.segment, rows.status, strict=True)
+                     if s == "ok" and k is not None}
 
     def _check_same_config(self, path: Path) -> None:
         doc = read_features_config(path)
@@ -61,40 +100,71 @@ class _Table:
                 "fs or segmentation); write to a new output file or pass --overwrite"
             )
 
-    def _load_previous(self) -> tuple[pd.DataFrame, np.ndarray]:
+    def _load_previous(self) -> _Rows:
         """Rows of the output and of part files (earlier runs' and this one's).
 
         An ok row wins over an error row of the same (file, segment); error rows of an
         earlier run are dropped for the files given now, which this run tried again.
-        Metadata and features are kept apart (a frame with hundreds of feature columns
-        that gains columns one by one is what pandas warns about as fragmented).
         """
-        import pandas as pd
+        import pyarrow as pa
 
         sources = [self.output] if self.output.exists() else []
         if self.parts.is_dir():
             sources += sorted(self.parts.glob("part-*.parquet"))
-        metas, blocks, now = [], [], []
+        tables = []
         for path in sources:
             self._check_same_config(path)
+            tables.append(read_arrow(path)[0])
+        now = np.concatenate([np.zeros(0, dtype=bool)] + [
+            np.full(t.num_rows, p.name.startswith(f"part-{self.run_id}-"))
+            for p, t in zip(sources, tables, strict=True)])
+        if not tables:
+            empty: dict[str, list[Any]] = {c: [] for c in _ARROW_META}
+            return _Rows(_with_features(meta_table(empty, strings=("warnings",)),
+                                        np.empty((0, len(self.names))), self.names))
+        if all(_current_layout(t, self.names) for t in tables) and all(
+                t.schema.remove_metadata().equals(tables[0].schema.remove_metadata())
+                for t in tables):
+            rows = _Rows(pa.concat_tables(tables).combine_chunks())
+            return rows.take(self._keep(rows.file, rows.segment, rows.status, now))
+        return self._load_by_pandas(sources, now)
+
+    def _keep(self, files: Sequence[Any], segments: Sequence[int | None],
+              status: Sequence[Any], now: np.ndarray) -> np.ndarray:
+        """Rows kept, in table order: per (file, segment) the last ok row, else the last.
+
+        Error rows of an earlier run (not ``now``) of a file given again are dropped.
+        """
+        given = set(self.files)
+        best: dict[tuple[str, int], tuple[bool, int]] = {}
+        for i, (f, k, s) in enumerate(zip(files, segments, status, strict=True)):
+            ok = s == "ok"
+            if not ok and not now[i] and f in given:
+                continue
+            key = (str(f), -1 if k is None else int(k))
+            best[key] = max(best.get(key, (False, -1)), (ok, i))
+        return np.sort(np.array([i for _, i in best.values()], dtype=np.int64))
+
+    def _load_by_pandas(self, sources: list[Path], now: np.ndarray) -> _Rows:
+        """:meth:`_load_previous` of tables in other layouts, through DataFrames."""
+        import pandas as pd
+        import pyarrow as pa
+
+        from toolwatch.features._table import _meta_frame, read_features
+
+        metas, blocks = [], []
+        for path in sources:
             meta, X, _ = read_features(path)
             metas.append(_with_warnings(meta))
             blocks.append(X)
-            now.append(np.full(len(meta), path.name.startswith(f"part-{self.run_id}-")))
-        if not metas:
-            empty = _with_warnings(pd.DataFrame({c: [] for c in META_COLUMNS}))
-            return empty, np.empty((0, len(self.names)))
         meta = pd.concat(metas, ignore_index=True)
-        X = np.vstack(blocks)
-        ok = (meta["status"] == "ok").to_numpy()
-        stale = ~ok & ~np.concatenate(now) & meta["file"].isin(self.files).to_numpy()
-        key = pd.DataFrame({"file": meta["file"].astype(str),
-                            "seg": meta["segment"].astype("Int64").fillna(-1).astype(int),
-                            "ok": ok, "order": np.arange(len(meta))})[~stale]
-        key = key.sort_values(["ok", "order"], kind="stable")
-        key = key.drop_duplicates(["file", "seg"], keep="last").sort_values("order")
-        keep = key["order"].to_numpy()
-        return meta.iloc[keep].reset_index(drop=True), X[keep]
+        segments = [None if pd.isna(k) else int(k) for k in meta["segment"]]
+        files = [None if pd.isna(f) else str(f) for f in meta["file"]]
+        keep = self._keep(files, segments, list(meta["status"].astype(object)), now)
+        meta = meta.iloc[keep].reset_index(drop=True)
+        frame = _meta_frame(meta, len(meta), self.names)
+        table = pa.Table.from_pandas(frame, preserve_index=False)
+        return _Rows(_with_features(table, np.vstack(blocks)[keep], self.names))
 
     def add(self, file: str, segment: int | None, time_s: float, outcome: _Outcome) -> None:
         if outcome.error is None:
@@ -112,16 +182,17 @@ class _Table:
         self.parts.mkdir(parents=True, exist_ok=True)
         meta, X = self._rows(self.buffer, self.meta_of)
         part = self.parts / f"part-{self.run_id}-{self.n_parts:06d}.parquet"
-        write_features(part, meta, X, self.names, self.config, extraction=self.extraction)
+        write_table(part, meta, X, self.names, self.config, extraction=self.extraction)
         self.n_parts += 1
         self.buffer = []
 
     def _rows(self, rows: list[tuple[str, int | None, float, _Outcome]],
-              meta_of: Mapping[str, Mapping[str, Any]]) -> tuple[pd.DataFrame, np.ndarray]:
-        import pandas as pd
+              meta_of: Mapping[str, Mapping[str, Any]]) -> tuple[Any, np.ndarray]:
+        """The metadata (an Arrow table) and the feature vectors of buffered rows."""
         n_feat = len(self.names)
         X = np.full((len(rows), n_feat), np.nan)
-        records = []
+        columns: dict[str, list[Any]] = {
+            c: [] for c in [*_ARROW_META, *self.info_columns, *self.extra_columns]}
         for i, (file, segment, time_s, outcome) in enumerate(rows):
             error = outcome.error
             if outcome.features is not None:
@@ -134,44 +205,69 @@ class _Table:
             wear = meta.get("wear", math.nan)
             if callable(wear):  # a wear log joined by time: VB at this snapshot
                 wear = wear(time_s) if segment is not None else math.nan
-            records.append({"tool": meta.get("tool"), "layer": meta.get("layer"),
-                            "round": meta.get("round"), "segment": segment, "time": time_s,
-                            "wear": wear, "file": file,
-                            "status": "ok" if error is None else "error", "error": error,
-                            "warnings": outcome.warnings,
-                            **{c: float((outcome.info or {}).get(c, math.nan))
-                               for c in self.info_columns},
-                            **{c: meta.get(c) for c in self.extra_columns}})
-        meta_frame = pd.DataFrame(records, columns=[*META_COLUMNS, "warnings",
-                                                    *self.info_columns, *self.extra_columns])
-        return _with_warnings(meta_frame), X
+            record = {"tool": meta.get("tool"), "layer": meta.get("layer"),
+                      "round": meta.get("round"), "segment": segment, "time": time_s,
+                      "wear": wear, "file": file,
+                      "status": "ok" if error is None else "error", "error": error,
+                      "warnings": outcome.warnings,
+                      **{c: float((outcome.info or {}).get(c, math.nan))
+                         for c in self.info_columns},
+                      **{c: meta.get(c) for c in self.extra_columns}}
+            for c, values in columns.items():
+                values.append(record[c])
+        return meta_table(columns, strings=("warnings",)), X
 
-    def merge(self) -> tuple[pd.DataFrame, np.ndarray]:
+    def merge(self) -> _Rows:
         """Previous rows and this run's parts -> the output table, in input order."""
-        import pandas as pd
-
-        meta, X = self._load_previous()
+        rows = self._load_previous()
         rank = {f: i for i, f in enumerate(self.files)}
-        key = pd.DataFrame({
-            "file": meta["file"].astype(str).map(rank).fillna(len(rank)).astype(int),
-            "seg": meta["segment"].astype("Int64").fillna(-1).astype(int),
-            "prev": np.arange(len(meta)),
-        })
         # given files in the order given; files only in an earlier run after them, as before
-        order = key.sort_values(["file", "seg", "prev"], kind="stable")["prev"].to_numpy()
-        meta, X = meta.iloc[order].reset_index(drop=True), X[order]
-        write_features(self.output, meta, X, self.names, self.config,
-                       extraction=self.extraction)
+        order = np.lexsort((
+            np.arange(len(rows.file)),
+            np.array([-1 if k is None else k for k in rows.segment], dtype=np.int64),
+            np.array([rank.get(str(f), len(rank)) for f in rows.file], dtype=np.int64)))
+        rows = rows.take(order)
+        write_arrow(self.output, rows.table, self.names, self.config, extraction=self.extraction)
         shutil.rmtree(self.parts, ignore_errors=True)
-        return meta, X
+        return rows
 
 
-def _with_warnings(meta: pd.DataFrame) -> pd.DataFrame:
-    """``meta`` with a string ``warnings`` column (null where a row has none)."""
+def _current_layout(table: Any, names: list[str]) -> bool:
+    """``table`` has the columns, order and types this version writes (no nulls in X)."""
+    schema = table.schema
+    fixed = list(_ARROW_META)
+    columns = schema.names
+    if (columns[:len(fixed)] != fixed or columns[len(columns) - len(names):] != names
+            or len(columns) < len(fixed) + len(names)):
+        return False
+    for field in schema:
+        kind = str(field.type)
+        if field.name in _ARROW_META:
+            wanted = kind == _ARROW_META[field.name]
+        elif field.name in names:
+            wanted = kind == "double" and table.column(field.name).null_count == 0
+        else:  # an extra column: an integer one with gaps would come back as floats
+            wanted = kind in _ARROW_EXTRA and not (
+                kind == "int64" and table.column(field.name).null_count)
+        if not wanted:
+            return False
+    return True
+
+
+def _with_features(meta: Any, X: np.ndarray, names: list[str]) -> Any:
+    """``meta`` (an Arrow table) followed by the feature columns, as tables are written."""
+    import pyarrow as pa
+
+    columns = np.ascontiguousarray(X.T)
+    return pa.Table.from_arrays(
+        [*meta.columns, *(float_array(columns[j], nan_is_null=False) for j in range(len(names)))],
+        names=[*meta.column_names, *names])
+
+
+def _with_warnings(meta: Any) -> Any:
+    """``meta`` (a DataFrame) with a string ``warnings`` column (null where a row has none)."""
     import pandas as pd
 
     values = meta["warnings"] if "warnings" in meta.columns else pd.Series(
         [None] * len(meta), index=meta.index, dtype=object)
     return meta.assign(warnings=values.astype("string"))
-
-

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, overload
 
@@ -22,8 +22,8 @@ from toolwatch._errors import DataError, FileFormatError
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["META_COLUMNS", "TABLE_FORMAT", "read_features", "read_features_config",
-           "write_features"]
+__all__ = ["META_COLUMNS", "TABLE_FORMAT", "meta_table", "read_arrow", "read_features",
+           "read_features_config", "write_arrow", "write_features", "write_table"]
 
 TABLE_FORMAT = "toolwatch.features/1"
 _META_KEY = b"toolwatch"
@@ -77,6 +77,81 @@ def _meta_frame(meta: pd.DataFrame, n_rows: int, names: list[str]) -> pd.DataFra
     return out
 
 
+def meta_table(columns: Mapping[str, Sequence[Any]], strings: Sequence[str] = ()) -> Any:
+    """Metadata columns from Python values as a ``pyarrow.Table``, typed as written.
+
+    The types are those :func:`write_features` gives a DataFrame built from the same
+    lists (``pandas.DataFrame(columns)``): :data:`META_COLUMNS` by their kind, the columns
+    in ``strings`` as strings, any other column as pandas infers it (text: string;
+    integers: int64; numbers with a float or a gap: float64; booleans; all empty: null),
+    NaN and None as nulls. Plain values (None, str, int, float, bool) are converted here,
+    without pandas; a column holding anything else takes the DataFrame route itself, so
+    the result and its errors are those of :func:`write_features`.
+    """
+    import pyarrow as pa
+
+    lengths = {len(v) for v in columns.values()}
+    if len(lengths) > 1:
+        raise DataError(f"metadata columns of different lengths {sorted(lengths)}")
+    n_rows = lengths.pop() if lengths else 0
+    arrays = []
+    for col, values in columns.items():
+        kind = "string" if col in strings else META_COLUMNS.get(col)
+        try:
+            array = _plain_array(list(values), kind, n_rows)
+        except (pa.ArrowException, OverflowError, TypeError, ValueError):
+            array = None
+        if array is None:
+            return _meta_table_by_pandas(columns, strings, n_rows)
+        arrays.append(array)
+    return pa.Table.from_arrays(arrays, names=[str(c) for c in columns])
+
+
+def _plain_array(values: list[Any], kind: str | None, n_rows: int) -> Any:
+    """One column as an Arrow array, or None where its values need pandas' conversion."""
+    import pyarrow as pa
+
+    from toolwatch.features._arrow import bool_array, float_array, int_array, string_array
+
+    present = [v for v in values if v is not None]
+    plain_str = all(isinstance(v, str) for v in present)
+    number = all(isinstance(v, int | float) and not isinstance(v, bool) for v in present)
+
+    def floats() -> Any:
+        return float_array(np.array([np.nan if v is None else float(v) for v in values]),
+                           nan_is_null=True)
+
+    if kind == "string":
+        return string_array(values) if plain_str else None
+    if kind == "int64":
+        whole = number and all(isinstance(v, int) or float(v).is_integer() for v in present)
+        return int_array([None if v is None else int(v) for v in values]) if whole else None
+    if kind == "float64":
+        return floats() if number else None
+    if not present:
+        return pa.nulls(n_rows)
+    if plain_str:
+        return string_array(values)
+    if all(isinstance(v, bool) for v in present):
+        return bool_array(values)
+    if number and len(present) == n_rows and all(isinstance(v, int) for v in present):
+        return int_array(values)
+    return floats() if number else None
+
+
+def _meta_table_by_pandas(columns: Mapping[str, Sequence[Any]], strings: Sequence[str],
+                          n_rows: int) -> Any:
+    """:func:`meta_table` through a DataFrame, the route of :func:`write_features`."""
+    import pandas as pd
+    import pyarrow as pa
+
+    frame = pd.DataFrame({c: list(v) for c, v in columns.items()}, index=range(n_rows))
+    for col in strings:
+        frame[col] = frame[col].astype("string")
+    out = _meta_frame(frame, n_rows, [])
+    return pa.Table.from_pandas(out[[str(c) for c in columns]], preserve_index=False)
+
+
 def write_features(
     path: str | os.PathLike[str],
     meta: pd.DataFrame,
@@ -118,8 +193,14 @@ def write_features(
         Shapes or names that do not fit together, or a meta column of the wrong type.
     """
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
+    X, names = _check_features(X, names)
+    frame = _meta_frame(meta, X.shape[0], names)
+    return write_table(path, pa.Table.from_pandas(frame, preserve_index=False), X, names,
+                       config, extraction=extraction)
+
+
+def _check_features(X: np.ndarray, names: list[str]) -> tuple[np.ndarray, list[str]]:
     X = np.asarray(X, dtype=float)
     names = [str(n) for n in names]
     if X.ndim != 2:
@@ -129,12 +210,49 @@ def write_features(
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise DataError(f"feature names must be unique, {dup} repeat")
-    frame = _meta_frame(meta, X.shape[0], names)
-    table = pa.Table.from_pandas(frame, preserve_index=False)
-    features = pa.table({n: pa.array(X[:, j], type=pa.float64()) for j, n in enumerate(names)})
-    for name, column in zip(features.column_names, features.columns, strict=True):
-        table = table.append_column(name, column)
-    doc = {"format": TABLE_FORMAT, "toolwatch_version": _version(), "names": names,
+    return X, names
+
+
+def write_table(
+    path: str | os.PathLike[str],
+    meta: Any,
+    X: np.ndarray,
+    names: list[str],
+    config: dict[str, Any] | None = None,
+    *,
+    extraction: dict[str, Any] | None = None,
+) -> Path:
+    """:func:`write_features` with the metadata as a ``pyarrow.Table`` (no pandas).
+
+    ``meta`` holds the metadata columns as written (:func:`meta_table` makes them from
+    Python values); the feature columns follow them, and the schema metadata is set as
+    :func:`write_features` sets it.
+    """
+    import pyarrow as pa
+
+    from toolwatch.features._arrow import float_array
+
+    X, names = _check_features(X, names)
+    clash = sorted(set(meta.column_names) & set(names))
+    if clash:
+        raise DataError(f"feature names {clash} are also meta columns; rename the features")
+    if meta.num_rows != X.shape[0]:
+        raise DataError(f"meta has {meta.num_rows} rows but X has {X.shape[0]}; give one "
+                        "meta row per feature vector")
+    columns = np.ascontiguousarray(X.T)
+    table = pa.Table.from_arrays(
+        [*meta.columns, *(float_array(columns[j], nan_is_null=False) for j in range(len(names)))],
+        names=[*meta.column_names, *names])
+    return write_arrow(path, table, names, config, extraction=extraction)
+
+
+def write_arrow(path: str | os.PathLike[str], table: Any, names: list[str],
+                config: dict[str, Any] | None = None, *,
+                extraction: dict[str, Any] | None = None) -> Path:
+    """A whole table (metadata then feature columns ``names``) to Parquet, atomically."""
+    import pyarrow.parquet as pq
+
+    doc = {"format": TABLE_FORMAT, "toolwatch_version": _version(), "names": list(names),
            "config": config, "extraction": extraction}
     table = table.replace_schema_metadata({_META_KEY: json.dumps(doc).encode()})
     path = Path(path)
@@ -172,6 +290,15 @@ def _read_doc(path: Path) -> tuple[Any, dict[str, Any]]:
     import pyarrow.parquet as pq
 
     table = _open_parquet(path, pq.read_table)
+    return table, _schema_doc(path, table.schema)
+
+
+def read_arrow(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
+    """A feature table as a ``pyarrow.Table`` and its stored document (no pandas)."""
+    from toolwatch.features._arrow import read_parquet
+
+    path = Path(path)
+    table = _open_parquet(path, read_parquet)
     return table, _schema_doc(path, table.schema)
 
 
