@@ -7,10 +7,14 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test lint bench fuzz clean
 
+# After the install, the extraction kernels are compiled ahead of time (no numba at
+# start-up; docs/performance.md); without a C compiler that prints one line and numba's
+# JIT is used.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m toolwatch._aot build || true
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -268,14 +268,16 @@ class KernelStatus:
 
 
 def _manifests(folders: list[Path]) -> list[tuple[Path, dict[str, Any]]]:
+    """The build records found in ``folders``, oldest first."""
     found = []
     for folder in folders:
-        for path in sorted(folder.glob(f"{_STEM}_*.json")):
+        for path in folder.glob(f"{_STEM}_*.json"):
             try:
-                found.append((path, json.loads(path.read_text())))
+                found.append((path.stat().st_mtime, path, json.loads(path.read_text())))
             except (OSError, ValueError):
                 continue
-    return found
+    return [(path, manifest) for _, path, manifest in sorted(found, key=lambda f: f[0])
+            if isinstance(manifest, dict) and isinstance(manifest.get("built_for"), dict)]
 
 
 def kernel_status() -> KernelStatus:
@@ -293,7 +295,7 @@ def kernel_status() -> KernelStatus:
                             current, wanted)
     if current is not None:
         return KernelStatus("current", f"compiled, current: {current}", current, wanted)
-    others = [(p, m) for p, m in _manifests(folders) if isinstance(m.get("built_for"), dict)]
+    others = _manifests(folders)
     if others:
         path, manifest = others[-1]
         built = manifest["built_for"]
@@ -330,13 +332,16 @@ def build(folder: Path | None = None) -> Path:
     except OSError as exc:
         raise KernelBuildError(f"cannot create the kernel folder {target}: "
                                f"{exc.strerror or exc}") from exc
-    if shutil.which(os.environ.get("CC", "cc")) is None and shutil.which("gcc") is None:
-        raise KernelBuildError("no C compiler found (cc, gcc); numba's JIT will be used")
-    try:
-        import llvmlite.binding as llvm
-        from numba.pycc import CC
-    except ImportError as exc:
-        raise KernelBuildError(f"numba is needed to build the kernels: {exc}") from exc
+    compiler = (os.environ.get("CC") or "cc").split()[0]
+    if shutil.which(compiler) is None and shutil.which("gcc") is None:
+        raise KernelBuildError("no C compiler found (cc, gcc)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pycc's pending deprecation, at build only
+        try:
+            import llvmlite.binding as llvm
+            from numba.pycc import CC
+        except ImportError as exc:
+            raise KernelBuildError(f"numba is needed to build the kernels: {exc}") from exc
     with tempfile.TemporaryDirectory(dir=target, prefix=".build-") as tmp:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # pycc's pending deprecation, at build only
@@ -352,7 +357,7 @@ def build(folder: Path | None = None) -> Path:
             except Exception as exc:  # noqa: BLE001 - compiler or linker failure: one line
                 text = " ".join(str(exc).split())[:200]
                 raise KernelBuildError(f"compiling the kernels failed ({type(exc).__name__}: "
-                                       f"{text}); numba's JIT will be used") from exc
+                                       f"{text})") from exc
         built = next(Path(tmp).glob(f"{name}*"), None)
         if built is None:
             raise KernelBuildError(f"the compiler wrote no module {name} in {tmp}")
@@ -363,8 +368,21 @@ def build(folder: Path | None = None) -> Path:
         scratch = Path(tmp) / "manifest.json"
         scratch.write_text(json.dumps(manifest, indent=1, sort_keys=True))
         os.replace(scratch, target / f"{name}.json")
+    _prune(target, wanted, name)
     _loaded.clear()
     return final
+
+
+def _prune(folder: Path, wanted: dict[str, str], keep: str) -> None:
+    """Remove the modules in ``folder`` built for this Python and CPU but another source or
+    numba (they can never be current again here); builds for other machines stay."""
+    for path, manifest in _manifests([folder]):
+        built = manifest["built_for"]
+        stem = path.stem
+        if stem == keep or any(built.get(k) != wanted[k] for k in ("python", "cpu")):
+            continue
+        for old in (path, folder / f"{stem}{_suffix()}"):
+            old.unlink(missing_ok=True)
 
 
 def _main(argv: list[str]) -> int:
@@ -372,8 +390,11 @@ def _main(argv: list[str]) -> int:
     if argv[:1] == ["build"]:
         try:
             path = build()
-        except KernelBuildError as exc:
-            print(f"toolwatch kernels not built: {exc}", file=sys.stderr)
+        except Exception as exc:  # noqa: BLE001 - an install step: one line, never a traceback
+            reason = (str(exc) if isinstance(exc, KernelBuildError)
+                      else f"{type(exc).__name__}: {exc}")
+            print(f"toolwatch kernels not compiled ahead of time ({' '.join(reason.split())}); "
+                  "numba's JIT will be used", file=sys.stderr)
             return 1
         print(f"toolwatch kernels compiled: {path}")
         return 0
