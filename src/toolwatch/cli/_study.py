@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -147,7 +148,8 @@ def study(
             stage_progress(err_console) as progress:
         result = run_study(manifest, out, train_where=train_where, feature_sets=sets,
                            config=cfg, executor=executor, progress=progress, strict=strict)
-    report = None if no_report else write_report(result, out)
+        # the figures are drawn on the same workers, before the pool closes
+        report = None if no_report else write_report(result, out, executor=executor)
     _show_study(result, report, as_json, compare_paper=False)
 
 
@@ -169,19 +171,30 @@ def demo(
     as_json: bool = typer.Option(False, "--json", help="Print the results as JSON."),
 ) -> None:
     """Simulate the paper's milling experiment (cached), run the study, write the report."""
-    from toolwatch.report import write_report
     from toolwatch.study import disk_usage, run_demo, save_study, wear_variant
 
     wear_variant(constant_wear, freeze_wear_after)  # bad values: one line before any work
     for folder, option in ((out, "--out"), (cache, "--cache")):
         if folder.exists() and not folder.is_dir():
             raise FileFormatError(f"{folder} is a file; give a folder for {option}")
+    figures: dict[str, Path] = {}
+
+    def draw_figures(result: Any, executor: Any) -> None:
+        """The report's figures, drawn on the demo's workers before its pool closes."""
+        from toolwatch.report import make_figures
+
+        t0 = time.perf_counter()
+        figures.update(make_figures(result, out / "figures", executor=executor))
+        result.timings["figures"] = time.perf_counter() - t0
+
     with quiet_logger("toolwatch.study"), quiet_logger("toolwatch.extract"), \
             stage_progress(err_console) as progress:
         result = run_demo(out, quick=quick, cache_dir=cache, tools=tools, n_workers=workers,
                           progress=progress, constant_wear_um=constant_wear,
-                          freeze_wear_after=freeze_wear_after)
-    report = write_report(result, out, compare_paper=True)
+                          freeze_wear_after=freeze_wear_after, with_pool=draw_figures)
+    from toolwatch.report import write_report
+
+    report = write_report(result, out, compare_paper=True, figures=figures)
     result.config["disk_bytes"]["outputs"] = disk_usage(out)
     save_study(result, out, tables=False)
     _show_study(result, report, as_json, compare_paper=True)

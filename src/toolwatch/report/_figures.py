@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -11,11 +13,18 @@ from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
+from toolwatch.parallel import Executor
 from toolwatch.study import META_COLUMNS, ChartTrace, StudyResult, round_label
 
 TRAIN_COLOR = "tab:green"
 MONITOR_COLOR = "tab:red"
 WEAR_COLOR = "tab:blue"
+
+#: Title height in axes units, given explicitly: matplotlib then keeps it there instead of
+#: measuring every tick label of the axes and its twin at each draw to move the title
+#: above them (40 % of the figures' drawing time). Nothing of these figures sits under a
+#: title: no top ticks or labels, and a y offset text ("1e5") stays at the left end.
+TITLE_Y = 1.0
 
 
 def plot_nofrf_magnitudes(features: pd.DataFrame, train: np.ndarray, tool: str,
@@ -57,7 +66,8 @@ def plot_nofrf_magnitudes(features: pd.DataFrame, train: np.ndarray, tool: str,
                                          alpha=min(1.0, 20.0 / max(len(positive), 1))))
         ax.set_yscale("log")
         ax.set_xlim(0, max(len(idx) - 1, 1))
-        ax.set_title(f"{tool_name(tool)}: {label} ({len(rows)} feature vectors)", fontsize=10)
+        ax.set_title(f"{tool_name(tool)}: {label} ({len(rows)} feature vectors)", fontsize=10,
+                     y=TITLE_Y)
         ax.set_xlabel("frequency index (|G1|, |G2|, |G3| one after the other)")
         for b in boundaries:
             ax.axvline(b - 0.5, color="0.6", linewidth=0.6, linestyle=":")
@@ -109,7 +119,7 @@ def draw_chart(ax: Axes, trace: ChartTrace, title: str, *, threshold: float = 30
     ax.set_xlim(0, max(len(rows) - 1, 1))
     ax.grid(True, axis="x", alpha=0.3)
     ax.set_ylabel(f"{_statistic_name(trace)}")
-    ax.set_title(title, fontsize=10)
+    ax.set_title(title, fontsize=10, y=TITLE_Y)
     wear = rows["wear"].to_numpy(float)
     twin = ax.twinx()
     if np.isfinite(wear).any():
@@ -162,27 +172,51 @@ def plot_charts_by_tool(traces: Sequence[ChartTrace], title: str,
     return fig
 
 
-def make_figures(result: StudyResult, out_dir: str | Path, *, dpi: int = 110
-                 ) -> dict[str, Path]:
-    """Draw every figure of a study and save it as PNG under ``out_dir``.
+@dataclass(frozen=True)
+class FigureJob:
+    """One figure to draw and save as PNG (a picklable work item of :func:`make_figures`).
 
-    Returns
-    -------
-    dict of str to Path
-        Figure key (``fig3_<tool>``, ``charts_<tool>``, ``fig7``, ``alternatives_<tool>``)
-        -> PNG file, in the order the report shows them.
+    Attributes
+    ----------
+    key : str
+        The figure's key in the report (``fig3_<tool>``, ``charts_<tool>``, ...).
+    plot : callable
+        The function drawing it (:func:`plot_nofrf_magnitudes`, :func:`plot_tool_charts`,
+        :func:`plot_charts_by_tool`), called with ``args`` and ``kwargs``.
+    path : Path
+        The PNG file.
+    dpi : int
+    panels : int
+        Panels drawn, the job's rough cost (the larger figures are sent to workers first).
     """
+
+    key: str
+    plot: Callable[..., Figure]
+    args: tuple[Any, ...]
+    kwargs: dict[str, Any]
+    path: Path
+    dpi: int
+    panels: int
+
+
+def draw_figure(job: FigureJob) -> Path:
+    """Draw one figure and save it (in this process, or in a worker of an executor)."""
+    job.plot(*job.args, **job.kwargs).savefig(job.path, dpi=job.dpi)
+    return job.path
+
+
+def figure_jobs(result: StudyResult, out_dir: str | Path, *, dpi: int = 110
+                ) -> list[FigureJob]:
+    """The figures of a study as work items, in the order the report shows them."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     threshold = float(result.config.get("wear_threshold_um", 300.0))
     specs = result.config.get("charts", {})
     label = {name: spec.get("label", name) for name, spec in specs.items()}
-    paths: dict[str, Path] = {}
+    jobs: list[FigureJob] = []
 
-    def save(key: str, fig: Figure) -> None:
-        path = out / f"{key}.png"
-        fig.savefig(path, dpi=dpi)
-        paths[key] = path
+    def add(key: str, plot: Callable[..., Figure], panels: int, *args: Any,
+            **kwargs: Any) -> None:
+        jobs.append(FigureJob(key, plot, args, kwargs, out / f"{key}.png", dpi, panels))
 
     train_where = result.config.get("train_where", "layer <= 2")
     nofrf = result.features.get("nofrf")
@@ -191,27 +225,56 @@ def make_figures(result: StudyResult, out_dir: str | Path, *, dpi: int = 110
             table = nofrf[nofrf["tool"].astype(str) == str(tool)]
             if len(table):
                 train = np.asarray(table.eval(train_where), dtype=bool)
-                save(f"fig3_{tool}", plot_nofrf_magnitudes(
-                    table, train, str(tool), train_label=_layers(table[train]),
-                    monitor_label=_layers(table[~train])))
+                add(f"fig3_{tool}", plot_nofrf_magnitudes, 2, table, train, str(tool),
+                    train_label=_layers(table[train]), monitor_label=_layers(table[~train]))
         main = [c for c in ("nofrf", "stats") if (tool, c) in result.charts]
         if main:
-            save(f"charts_{tool}", plot_tool_charts(
+            add(f"charts_{tool}", plot_tool_charts, len(main),
                 [result.charts[(tool, c)] for c in main], [label.get(c, c) for c in main],
-                str(tool), threshold=threshold))
+                str(tool), threshold=threshold)
     no_window = [result.charts[(t, "nofrf_window1")] for t in result.tools
                  if (t, "nofrf_window1") in result.charts]
     if no_window:
-        save("fig7", plot_charts_by_tool(
-            no_window, label.get("nofrf_window1", "no moving window"), threshold=threshold))
+        add("fig7", plot_charts_by_tool, len(no_window), no_window,
+            label.get("nofrf_window1", "no moving window"), threshold=threshold)
     alt = [c for c in specs if c not in ("nofrf", "stats", "nofrf_window1")]
     for tool in result.tools:
         have = [c for c in alt if (tool, c) in result.charts]
         if have:
-            save(f"alternatives_{tool}", plot_tool_charts(
+            add(f"alternatives_{tool}", plot_tool_charts, len(have),
                 [result.charts[(tool, c)] for c in have], [label.get(c, c) for c in have],
-                str(tool), threshold=threshold))
-    return paths
+                str(tool), threshold=threshold)
+    return jobs
+
+
+def make_figures(result: StudyResult, out_dir: str | Path, *, dpi: int = 110,
+                 executor: Executor | None = None) -> dict[str, Path]:
+    """Draw every figure of a study and save it as PNG under ``out_dir``.
+
+    Parameters
+    ----------
+    result : StudyResult
+    out_dir : str or Path
+    dpi : int
+    executor : toolwatch.parallel.Executor, optional
+        Draws the figures, one per work item, the largest first (e.g. the study's pool of
+        worker processes: each figure is drawn with Agg where it is computed); in this
+        process by default. The files are the same either way.
+
+    Returns
+    -------
+    dict of str to Path
+        Figure key (``fig3_<tool>``, ``charts_<tool>``, ``fig7``, ``alternatives_<tool>``)
+        -> PNG file, in the order the report shows them.
+    """
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    jobs = figure_jobs(result, out_dir, dpi=dpi)
+    if executor is None or len(jobs) < 2:
+        return {job.key: draw_figure(job) for job in jobs}
+    largest = sorted(jobs, key=lambda job: -job.panels)
+    drawn = dict(zip((job.key for job in largest),
+                     executor.map(draw_figure, largest, chunksize=1), strict=True))
+    return {job.key: drawn[job.key] for job in jobs}
 
 
 def _layers(table: pd.DataFrame) -> str:

@@ -7,10 +7,12 @@ import html
 import json
 import logging
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import pandas as pd
 
+from toolwatch.parallel import Executor
 from toolwatch.study import (
     PAPER_TABLE_II,
     Skipped,
@@ -93,7 +95,8 @@ def _skip_line(s: Skipped) -> str:
 
 
 def write_report(result: StudyResult, out_dir: str | Path | None = None,
-                 *, compare_paper: bool | None = None) -> Path:
+                 *, compare_paper: bool | None = None, executor: Executor | None = None,
+                 figures: Mapping[str, Path] | None = None) -> Path:
     """Draw the figures and write ``report.html`` (figures inlined as base64 PNG).
 
     Parameters
@@ -105,6 +108,12 @@ def write_report(result: StudyResult, out_dir: str | Path | None = None,
     compare_paper : bool, optional
         Put the paper's Table II beside ours; default: when the study is the demo on the
         simulated paper experiment.
+    executor : toolwatch.parallel.Executor, optional
+        Draws the figures (:func:`make_figures`); in this process by default.
+    figures : mapping of str to Path, optional
+        Figures already drawn by :func:`make_figures` into ``<out_dir>/figures`` (e.g. on
+        the study's workers before its pool closed, as ``toolwatch demo`` does); they are
+        inlined as they are instead of being drawn again.
 
     Returns
     -------
@@ -120,9 +129,10 @@ def write_report(result: StudyResult, out_dir: str | Path | None = None,
                              "pass out_dir=")
     if compare_paper is None:
         compare_paper = "demo" in result.config
-    t0 = time.perf_counter()
-    figures = make_figures(result, target / "figures")
-    result.timings["figures"] = time.perf_counter() - t0
+    if figures is None:
+        t0 = time.perf_counter()
+        figures = make_figures(result, target / "figures", executor=executor)
+        result.timings["figures"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     parts = [f"<h1>toolwatch study: {html.escape(_title(result))}</h1>"]
     parts.append("<h2>What happened</h2><ul>" + "".join(

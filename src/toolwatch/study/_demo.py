@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from toolwatch._errors import ToolwatchError
+from toolwatch.parallel import Executor
 from toolwatch.study._run import StudyResult, run_study
 from toolwatch.study._spawn import pool_errors, refuse_in_spawned_import
 from toolwatch.study._table import PAPER_TABLE_II, paper_tool
@@ -47,6 +48,7 @@ def run_demo(
     progress: Callable[[str, int, int], None] | None = None,
     constant_wear_um: float | None = None,
     freeze_wear_after: int | None = None,
+    with_pool: Callable[[StudyResult, Executor], None] | None = None,
     **study_options: Any,
 ) -> StudyResult:
     """Simulate the paper's run-to-failure experiment and run the study on it.
@@ -75,6 +77,10 @@ def run_demo(
         Either option simulates into a subfolder of ``cache_dir``
         (``constant-wear-<VB>um``, ``freeze-after-L<layer>``) so that the default
         experiment's cached files are kept.
+    with_pool : callable, optional
+        ``with_pool(result, executor)``: more work on the same warm workers after the
+        study, before they stop (``toolwatch demo`` draws the report's figures there);
+        its CPU time counts in the timings.
     **study_options
         Passed to :func:`run_study`.
 
@@ -119,6 +125,9 @@ def run_demo(
         options = {"length": length, "every": length, **study_options}
         result = run_study(manifest, out_dir, executor=executor, progress=progress,
                            **options)
+        if with_pool is not None:
+            with pool_errors("run_demo"):
+                with_pool(result, executor)
     # the pool is closed: its workers' CPU time now counts among this process's children
     cpu1 = _cpu_seconds()
     result.timings = {"simulate": simulate_s, **result.timings,
