@@ -4,18 +4,127 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Iterator
+import re
+import types
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Union, get_args, get_origin
 
 import typer
 from rich.console import Console
+from typer.core import TyperGroup
 
 from toolwatch import __version__
 from toolwatch._errors import ToolwatchError
 
+try:  # Typer >= 0.2x coerces every value through a pydantic TypeAdapter
+    from typer._coercion import RuntimeParam, build_runtime_param
+    from typer._param_types import coerce_cli_path
+except ImportError:  # pragma: no cover - an older Typer: click types, no pydantic
+    RuntimeParam = None  # type: ignore[assignment,misc]
+
+#: "Not a plain value": leave it to Typer's own coercion.
+_NOT_PLAIN = object()
+_FLOAT = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
+_INT = re.compile(r"-?(?:0|[1-9]\d*)\Z")
+
+
+def _plain_value(annotation: Any, value: Any, path: Any) -> Any:
+    """``value`` coerced to ``annotation`` where it is plainly one, else :data:`_NOT_PLAIN`.
+
+    A decimal number for a float or an int, any text for a str, a non-empty text for a
+    Path (``path(text)``: Typer's own checks of a Path), those in an Optional, a tuple or
+    a list; what pydantic would give for them. Anything else is not plain.
+    """
+    origin, args = get_origin(annotation), get_args(annotation)
+    if origin in (Union, types.UnionType):
+        rest = [a for a in args if a is not type(None)]
+        return _plain_value(rest[0], value, Path) if len(rest) == 1 else _NOT_PLAIN
+    if origin in (list, tuple):
+        if not isinstance(value, list | tuple) or (origin is tuple and (
+                len(value) != len(args) or Ellipsis in args)):
+            return _NOT_PLAIN
+        kinds = args * len(value) if origin is list else args
+        items = [_plain_value(a, v, path) for a, v in zip(kinds, value, strict=True)]
+        if any(item is _NOT_PLAIN for item in items):
+            return _NOT_PLAIN
+        return items if origin is list else tuple(items)
+    if annotation in (str, int, float, bool) and type(value) is annotation:
+        return value
+    if type(value) is not str:
+        return _NOT_PLAIN
+    if annotation is float and _FLOAT.match(value):
+        return float(value)
+    if annotation is int and _INT.match(value):
+        return int(value)
+    if annotation is Path and value:
+        return path(value)
+    return _NOT_PLAIN
+
+
+if RuntimeParam is not None:
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class _PlainParam(RuntimeParam):
+        """Typer's coercion of one parameter without pydantic for plain values.
+
+        Importing pydantic for Typer's TypeAdapters costs about 0.1 s at every command;
+        a number, a text or a path given on the command line is converted here as the
+        adapter converts it, anything else (and every error) goes to the adapter.
+        """
+
+        descriptor: Any = None
+
+        def _coerce_value(self, value: Any, param: Any, ctx: Any) -> Any:
+            info = self.descriptor.parameter_info
+
+            def path(text: str) -> Any:
+                return coerce_cli_path(Path(text), info, path_type=Path, param=param, ctx=ctx)
+
+            plain = _plain_value(self.descriptor.validation_annotation, value, path)
+            if plain is not _NOT_PLAIN:
+                return plain
+            full = build_runtime_param(self.descriptor)
+            object.__setattr__(param, "_runtime_param", full)
+            return full._coerce_value(value, param=param, ctx=ctx)
+
+
+def _plain_coercion(params: Sequence[Any]) -> None:
+    """Give the parameters with plain types the coercion of :class:`_PlainParam`."""
+    if RuntimeParam is None:
+        return
+    for param in params:
+        desc = getattr(param, "type_descriptor", None)
+        if desc is None or getattr(param, "_runtime_param", False) is not None:
+            continue
+        info = desc.parameter_info
+        if (desc.file_annotation is not None or info.parser is not None
+                or getattr(info, "click_type", None) is not None or desc.is_choice
+                or info.min is not None or info.max is not None or info.allow_dash
+                or info.path_type is not None or info.resolve_path):
+            continue
+        param._runtime_param = _PlainParam(parameter_info=info, annotation=desc.annotation,
+                                           descriptor=desc)
+
+
+class _Group(TyperGroup):
+    """The toolwatch group: plain option values converted without pydantic."""
+
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
+        _plain_coercion(self.get_params(ctx))
+        return super().parse_args(ctx, args)
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        command = super().get_command(ctx, cmd_name)
+        if command is not None:
+            _plain_coercion(command.get_params(ctx))
+        return command
+
+
 app = typer.Typer(
+    cls=_Group,
     name="toolwatch",
     help="Tool condition monitoring for CNC milling from NARX-model NOFRFs.",
     no_args_is_help=True,

@@ -82,10 +82,9 @@ def check_query_columns(meta: pd.DataFrame, where: str, option: str = "--train-w
 def check_query(path: str | os.PathLike[str], where: str | None,
                 option: str = "--train-where") -> None:
     """:func:`check_query_columns` on a feature table file, reading only those columns."""
-    import pandas as pd
-
     if not where:
         return
+    import pandas as pd
     import pyarrow.parquet as pq
 
     from toolwatch.features._table import read_features_config
