@@ -54,8 +54,9 @@ __all__ = ["KERNELS", "KernelBuildError", "KernelStatus", "build", "kernel", "ke
 
 _PACKAGE = Path(__file__).resolve().parent
 
-#: Source files of the kernels, relative to the package: their text is part of the key.
-SOURCES = ("_aot.py", "narx/_kernels.py", "nofrf/_gale_kernels.py")
+#: Source files of the kernels, relative to the package: their text (and :data:`KERNELS`)
+#: is part of the key.
+SOURCES = ("narx/_kernels.py", "nofrf/_gale_kernels.py")
 
 #: name -> (module, function, return type, argument types): the one signature each kernel
 #: is compiled for, in numba's notation. ``f8`` / ``i8`` alone are scalars (float, int);
@@ -110,12 +111,16 @@ def _numba_version() -> str:
 def _cpu() -> str:
     """This CPU, as the AOT code depends on it: vendor, model and feature flags on Linux
     (``/proc/cpuinfo``), LLVM's host CPU name and features elsewhere."""
-    try:
+    lines = []
+    try:  # the first processor's block only: the whole file is slow on many cores
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
-            text = fh.read().split("\n\n", 1)[0]
+            for line in fh:
+                if not line.strip():
+                    break
+                lines.append(line)
     except OSError:
-        text = ""
-    fields = dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
+        pass
+    fields = dict(line.split(":", 1) for line in lines if ":" in line)
     wanted = ("vendor_id", "model name", "flags", "CPU implementer", "CPU part", "Features")
     ident = {k.strip(): v.strip() for k, v in fields.items() if k.strip() in wanted}
     if not ident:
@@ -129,7 +134,7 @@ def _cpu() -> str:
 
 
 def _source_hash() -> str:
-    digest = hashlib.sha256()
+    digest = hashlib.sha256(json.dumps(KERNELS, sort_keys=True).encode())
     for rel in SOURCES:
         digest.update(rel.encode() + b"\0" + (_PACKAGE / rel).read_bytes() + b"\0")
     return digest.hexdigest()[:16]
