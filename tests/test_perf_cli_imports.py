@@ -45,10 +45,10 @@ def _tdms(path: Path, seconds: float, seed: int, **props: object) -> Path:
     return path
 
 
-def _modules_after(code: str) -> dict[str, list[str]]:
+def _modules_after(code: str, heavy: tuple[str, ...] = HEAVY) -> dict[str, list[str]]:
     """Run ``code`` in a fresh interpreter; the heavy modules it imported, and its output."""
     probe = (f"{code}\nimport sys, json\n"
-             f"print(json.dumps(sorted(m for m in sys.modules if m in {HEAVY!r})))")
+             f"print(json.dumps(sorted(m for m in sys.modules if m in {heavy!r})))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          check=True)
     return {"imported": json.loads(out.stdout.strip().splitlines()[-1]),
@@ -67,10 +67,11 @@ def test_cli_extract_of_one_file_imports_no_pandas_pydantic_or_heavy_scipy(tmp_p
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["extract", "--help"]])
-def test_help_imports_no_pandas_or_pydantic(argv):
+def test_help_imports_no_pandas_pydantic_numpy_or_rich(argv):
     run = _modules_after("import contextlib, io\nfrom toolwatch.cli import main\n"
                          "with contextlib.redirect_stdout(io.StringIO()):\n"
-                         f"    assert main({argv!r}) == 0")
+                         f"    assert main({argv!r}) == 0",
+                         (*HEAVY, "numpy", "rich.console", "pyarrow"))
     assert run["imported"] == [], run
 
 

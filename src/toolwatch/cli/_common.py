@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Annotated, Any, Union, get_args, get_origin
 
 import typer
-from rich.console import Console
 from typer.core import TyperGroup
 
 from toolwatch import __version__
@@ -133,8 +132,38 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
-console = Console()
-err_console = Console(stderr=True)
+class LazyConsole:
+    """A ``rich.console.Console`` made on first use (importing Rich costs 25 ms a command).
+
+    Attribute access and ``with`` go to the console; :meth:`resolve` gives it itself (for
+    Rich objects that take a console, such as a progress bar).
+    """
+
+    def __init__(self, **options: Any) -> None:
+        self._options = options
+        self._console: Any = None
+
+    def resolve(self) -> Any:
+        if self._console is None:
+            from rich.console import Console
+
+            self._console = Console(**self._options)
+        return self._console
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.resolve(), name)
+
+    def __enter__(self) -> Any:
+        return self.resolve().__enter__()
+
+    def __exit__(self, *exc: object) -> None:
+        self.resolve().__exit__(*exc)
+
+
+console = LazyConsole()
+err_console = LazyConsole(stderr=True)
 _state: dict[str, bool] = {"debug": False}
 
 

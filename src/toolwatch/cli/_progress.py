@@ -19,9 +19,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from toolwatch.cli._common import LazyConsole
 
 #: Seconds between two log lines of a stage when stderr is not a terminal.
 LOG_INTERVAL_S = 5.0
@@ -88,7 +91,7 @@ class StageProgress:
 
     def __init__(
         self,
-        console: Console,
+        console: Console | LazyConsole,
         *,
         enabled: bool = True,
         interval: float = LOG_INTERVAL_S,
@@ -96,10 +99,12 @@ class StageProgress:
         clock: Callable[[], float] = time.monotonic,
         timer: bool = True,
     ) -> None:
-        self.console = console
+        # the CLI's consoles are made on first use (toolwatch.cli._common.LazyConsole)
+        self.console: Console = (console.resolve() if hasattr(console, "resolve")
+                                 else console)
         self.enabled = enabled
         self.interval = float(interval)
-        self.terminal = console.is_terminal if terminal is None else terminal
+        self.terminal = self.console.is_terminal if terminal is None else terminal
         self.clock = clock
         self.stages: dict[str, _Stage] = {}
         self._lock = threading.Lock()
@@ -221,7 +226,8 @@ class StageProgress:
             self.tick()
 
 
-def stage_progress(console: Console, *, enabled: bool = True) -> StageProgress:
+def stage_progress(console: Console | LazyConsole, *, enabled: bool = True
+                   ) -> StageProgress:
     """The CLI's progress display on ``console`` (stderr): use as a context manager and
     pass it as the ``progress`` callback."""
     return StageProgress(console, enabled=enabled)
