@@ -24,6 +24,7 @@ from typer.exceptions import Abort, Exit, TyperException
 from toolwatch._errors import ToolwatchError
 from toolwatch.cli import (  # noqa: F401 - importing a module registers its commands
     _data,
+    _kernels,
     _monitor,
     _serve,
     _service,
