@@ -7,11 +7,15 @@ study stage may not import the report stage.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
 
 from toolwatch.study._measures import VB_LIMIT_UM, VB_WINDOW_UM
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def plot_replication(outcomes: pd.DataFrame) -> Figure:
@@ -24,6 +28,8 @@ def plot_replication(outcomes: pd.DataFrame) -> Figure:
     outcomes : DataFrame
         The replication's outcome table (one row per life × feature set × chart).
     """
+    from matplotlib.figure import Figure  # here: importing the study needs no matplotlib
+
     pairs = list(dict.fromkeys(zip(outcomes["features"], outcomes["chart"], strict=True)))
     labels = [f"{f} {c}" for f, c in pairs]
     fig = Figure(figsize=(max(10.0, 1.0 * len(pairs)), 5.5), layout="constrained")

@@ -7,6 +7,7 @@ One work item per life (:class:`ChartJob`), so the executor spreads the lives.
 
 from __future__ import annotations
 
+import functools
 import inspect
 import itertools
 import math
@@ -124,16 +125,17 @@ def reported_arl0(monitor: Any) -> dict[str, Any]:
             "arl0_conditional": float(q10)}
 
 
+@functools.cache
 def _no_training_check() -> dict[str, Any]:
     """``training_check=False`` where the monitor has that option (the grid's fits: the
-    trend test changes neither statistic nor limit, and was 90 % of the grid's time)."""
+    trend test changes neither statistic nor limit, and was 90 % of the grid's time).
+
+    Asked on first use, not at import: importing the study (every extraction worker does)
+    then does not import the monitor."""
     from toolwatch.monitor import Monitor
 
     return ({"training_check": False}
             if "training_check" in inspect.signature(Monitor).parameters else {})
-
-
-_NO_TRAINING_CHECK = _no_training_check()
 
 
 def _fit(monitor: Any, x: np.ndarray, rounds: np.ndarray) -> Any:
@@ -206,7 +208,7 @@ def _grid_rows(job: ChartJob, features: str, use_pca: bool,
         x_train, train_rounds, x_mon, mon_pos = stream.split(TRAIN_LAYERS[train_where])
         cfg = {**base, "window": window, "scale": scale, "pca": share, "train": train_where}
         params = {"chart": "t2", "pca": use_pca, "window": window, "scale": scale,
-                  "limit": "kde", "alpha": 0.001, "arl": False, **_NO_TRAINING_CHECK}
+                  "limit": "kde", "alpha": 0.001, "arl": False, **_no_training_check()}
         if share is not None:
             params["n_components"] = share
         with warnings.catch_warnings():
