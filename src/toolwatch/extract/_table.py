@@ -51,9 +51,12 @@ class _Rows:
         return list(self.table.column(name).to_pylist())
 
     def take(self, index: np.ndarray) -> _Rows:
+        """These rows in the order of ``index`` (all in order: itself, no pyarrow.compute)."""
         import pyarrow as pa
 
         index = np.ascontiguousarray(index, dtype=np.int64)
+        if np.array_equal(index, np.arange(len(self.file))):
+            return self
         return _Rows(self.table.take(
             pa.Array.from_buffers(pa.int64(), index.size, [None, pa.py_buffer(index)])))
 
