@@ -186,8 +186,9 @@ class FigureJob:
     path : Path
         The PNG file.
     dpi : int
-    panels : int
-        Panels drawn, the job's rough cost (the larger figures are sent to workers first).
+    cost : int
+        Rough drawing cost, in chart panels (a Fig. 3, thousands of lines, counts 4): the
+        costlier figures go to the workers first, so that the last ones end together.
     """
 
     key: str
@@ -196,7 +197,7 @@ class FigureJob:
     kwargs: dict[str, Any]
     path: Path
     dpi: int
-    panels: int
+    cost: int
 
 
 def draw_figure(job: FigureJob) -> Path:
@@ -214,9 +215,9 @@ def figure_jobs(result: StudyResult, out_dir: str | Path, *, dpi: int = 110
     label = {name: spec.get("label", name) for name, spec in specs.items()}
     jobs: list[FigureJob] = []
 
-    def add(key: str, plot: Callable[..., Figure], panels: int, *args: Any,
+    def add(key: str, plot: Callable[..., Figure], cost: int, *args: Any,
             **kwargs: Any) -> None:
-        jobs.append(FigureJob(key, plot, args, kwargs, out / f"{key}.png", dpi, panels))
+        jobs.append(FigureJob(key, plot, args, kwargs, out / f"{key}.png", dpi, cost))
 
     train_where = result.config.get("train_where", "layer <= 2")
     nofrf = result.features.get("nofrf")
@@ -225,7 +226,7 @@ def figure_jobs(result: StudyResult, out_dir: str | Path, *, dpi: int = 110
             table = nofrf[nofrf["tool"].astype(str) == str(tool)]
             if len(table):
                 train = np.asarray(table.eval(train_where), dtype=bool)
-                add(f"fig3_{tool}", plot_nofrf_magnitudes, 2, table, train, str(tool),
+                add(f"fig3_{tool}", plot_nofrf_magnitudes, 4, table, train, str(tool),
                     train_label=_layers(table[train]), monitor_label=_layers(table[~train]))
         main = [c for c in ("nofrf", "stats") if (tool, c) in result.charts]
         if main:
@@ -271,7 +272,7 @@ def make_figures(result: StudyResult, out_dir: str | Path, *, dpi: int = 110,
     jobs = figure_jobs(result, out_dir, dpi=dpi)
     if executor is None or len(jobs) < 2:
         return {job.key: draw_figure(job) for job in jobs}
-    largest = sorted(jobs, key=lambda job: -job.panels)
+    largest = sorted(jobs, key=lambda job: -job.cost)
     drawn = dict(zip((job.key for job in largest),
                      executor.map(draw_figure, largest, chunksize=1), strict=True))
     return {job.key: drawn[job.key] for job in jobs}
