@@ -244,25 +244,34 @@ def test_the_build_without_a_compiler_is_one_line_and_changes_nothing(tmp_path):
     assert not list((tmp_path / "k").glob("_toolwatch_kernels_*"))
 
 
-def test_cli_kernels_prints_the_status(fresh_aot, capsys):
-    import toolwatch.cli._kernels  # noqa: F401 - registers the command
-    from toolwatch.cli import main
-
-    assert main(["kernels"]) == 0
-    assert capsys.readouterr().out.startswith("compiled, current: ")
-    assert main(["kernels", "--json"]) == 0
-    doc = json.loads(capsys.readouterr().out)
-    assert doc["state"] == "current" and doc["search"] == [str(fresh_aot)]
+#: The command as the lead registers it (cli/__init__.py); in a child process, so that the
+#: shared Typer app of this test session is left as it is (test_cli_contract lists it).
+CLI = ("import sys, toolwatch.cli._kernels\n"
+       "from toolwatch.cli import main\n"
+       "sys.exit(main(sys.argv[1:]))")
 
 
-def test_cli_kernels_build_failure_is_exit_2_one_line(monkeypatch, tmp_path, capsys):
-    import toolwatch.cli._kernels  # noqa: F401 - registers the command
-    from toolwatch.cli import main
+def _cli(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess:
+    full = {k: v for k, v in os.environ.items() if k not in ("TOOLWATCH_JIT",
+                                                            "TOOLWATCH_KERNEL_DIR")}
+    full.update(env)
+    return subprocess.run([sys.executable, "-c", CLI, *args], capture_output=True, text=True,
+                          env=full, check=False)
 
-    monkeypatch.setenv("TOOLWATCH_KERNEL_DIR", str(tmp_path))
-    monkeypatch.setenv("PATH", str(tmp_path))
-    monkeypatch.setenv("CC", "no-such-cc")
-    assert main(["kernels", "--build"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "kernels not built: no C compiler found (cc, gcc); numba's JIT stays in use" in err
-    assert len(err.splitlines()) == 1
+
+def test_cli_kernels_prints_the_status(aot_dir, tmp_path):
+    done = _cli(["kernels"], {"TOOLWATCH_KERNEL_DIR": str(aot_dir)})
+    assert done.returncode == 0 and done.stdout.startswith("compiled, current: "), done.stderr
+    done = _cli(["kernels", "--json"], {"TOOLWATCH_KERNEL_DIR": str(aot_dir)})
+    doc = json.loads(done.stdout)
+    assert doc["state"] == "current" and doc["search"] == [str(aot_dir)]
+    done = _cli(["kernels"], {"TOOLWATCH_KERNEL_DIR": str(tmp_path)})
+    assert done.stdout.startswith("not built: JIT with numba's cache")
+
+
+def test_cli_kernels_build_failure_is_exit_2_one_line(tmp_path):
+    done = _cli(["kernels", "--build"], {"TOOLWATCH_KERNEL_DIR": str(tmp_path),
+                                         "PATH": str(tmp_path), "CC": "no-such-cc"})
+    assert done.returncode == 2
+    assert done.stderr == ("error: kernels not built: no C compiler found (cc, gcc); "
+                           "numba's JIT stays in use\n")
