@@ -191,6 +191,17 @@ def test_nothing_built_means_the_jit(monkeypatch, tmp_path):
     assert status.message.startswith("not built: JIT with numba's cache")
 
 
+def test_where_the_module_is_looked_for_and_written(monkeypatch, tmp_path):
+    monkeypatch.delenv("TOOLWATCH_KERNEL_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    package = Path(_aot.__file__).resolve().parent
+    assert _aot.kernel_dirs() == [package / "_kernels_aot", tmp_path / "cache" / "toolwatch"]
+    monkeypatch.setattr(_aot.os, "access", lambda path, mode: False)  # a read-only install
+    assert _aot.build_dir() == tmp_path / "cache" / "toolwatch"
+    monkeypatch.setenv("TOOLWATCH_KERNEL_DIR", str(tmp_path / "k"))
+    assert _aot.kernel_dirs() == [tmp_path / "k"] and _aot.build_dir() == tmp_path / "k"
+
+
 def test_toolwatch_jit_forces_the_jit(fresh_aot, monkeypatch):
     monkeypatch.setenv("TOOLWATCH_JIT", "1")
     assert not _aot.using_aot()
