@@ -30,16 +30,12 @@ from __future__ import annotations
 import hashlib
 import importlib
 import importlib.util
-import inspect
 import json
 import operator
 import os
 import re
-import shutil
 import sys
 import sysconfig
-import tempfile
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -317,6 +313,8 @@ def kernel_status() -> KernelStatus:
 def _entry(name: str, dispatcher: Any) -> Callable[..., Any]:
     """A thin Python function calling ``dispatcher``: pycc compiles the exported function
     with default flags, the kernel it calls keeps its own (fastmath, inlined helpers)."""
+    import inspect
+
     params = ", ".join(inspect.signature(dispatcher.py_func).parameters)
     namespace: dict[str, Any] = {"_kernel": dispatcher}
     exec(f"def {name}({params}):\n    return _kernel({params})\n", namespace)  # noqa: S102
@@ -329,6 +327,10 @@ def build(folder: Path | None = None) -> Path:
     Raises :class:`KernelBuildError` (one line) when it cannot: no C compiler, numba
     missing, the folder not writable. Written atomically: a process never loads half a file.
     """
+    import shutil
+    import tempfile
+    import warnings
+
     target = Path(folder) if folder is not None else build_dir()
     wanted = build_for()
     name = f"{_STEM}_{_key(wanted)}"
