@@ -58,6 +58,7 @@ class Case:
 
 REC = ("--input", "spindle", "--output", "base")
 CASES: dict[str, Case] = {
+    "kernels": Case(("--build", "--json"), json=("kernels", "--json")),
     "info": Case(
         ("--input", "--output", "--fs", "--length", "--every", "--json"),
         missing=(("info", "$missing.tdms"),),

@@ -12,7 +12,7 @@ Command bodies stay short: they parse options, call the stage's Python API and p
 The commands live in one module per group: ``_simulate`` (simulate), ``_data`` (info,
 identify, nofrf, extract, features-report), ``_monitor`` (train, monitor), ``_wear``
 (wear-train, wear-estimate), ``_study`` (study, demo, report, replicate), ``_serve``
-(serve), ``_service`` (watch); importing them registers them on ``app``.
+(serve), ``_service`` (watch), ``_kernels`` (kernels); importing them registers them on ``app``.
 """
 
 from __future__ import annotations
