@@ -8,6 +8,7 @@ must come out as Typer's own coercion gives it (value and error).
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -64,6 +65,17 @@ def test_cli_extract_of_one_file_imports_no_pandas_pydantic_or_heavy_scipy(tmp_p
     assert run["imported"] == [], run
     meta, X, names = read_features(out)  # and it wrote the table
     assert len(meta) == 1 and meta["status"].tolist() == ["ok"] and X.shape == (1, len(names))
+
+
+def test_cli_extract_with_a_pool_imports_none_of_them_in_parent_or_workers(tmp_path):
+    rec = _tdms(tmp_path / "two.tdms", 2.0, 1, tool="T1")
+    cmd = [sys.executable, "-X", "importtime", "-m", "toolwatch", "extract", str(rec),
+           "-o", str(tmp_path / "two.parquet"), "--every", "1", "--workers", "2"]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    # -X importtime passes to the spawned workers: one numpy line per interpreter
+    imported = re.findall(r"^import time:.*\|\s*(\S+)$", out.stderr, re.M)
+    assert imported.count("numpy") >= 2, out.stderr[-2000:]
+    assert sorted(set(imported) & set(HEAVY)) == []
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["extract", "--help"]])
