@@ -21,7 +21,6 @@ import pytest
 import typer
 from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
 from typer._click.exceptions import BadParameter
-from typer._coercion import build_runtime_param
 
 from toolwatch.cli._common import _plain_coercion, app
 from toolwatch.extract import extract_features
@@ -223,6 +222,8 @@ def _outcome(runtime, value, param, ctx):
 
 
 def test_plain_option_values_come_out_as_typers_own_coercion():
+    # Typer's private coercion module (0.29): without it the CLI keeps Typer's own path
+    build_runtime_param = pytest.importorskip("typer._coercion").build_runtime_param
     checked = 0
     for label, param, ctx in _params():
         original = build_runtime_param(param.type_descriptor)
