@@ -17,10 +17,19 @@ system of this process and of the workers (psutil), per stage.
    3240, over 2 cores — a lower bound for the wall time on an idle 2-core machine
    (charts, figures and start-up come on top; see docs/performance.md).
 
+4. With ``--study DIR`` (a folder written by ``toolwatch demo``), the stages after the
+   extraction on the same warm pool, each both ways in the same run:
+   - the 27 charts with the monitor's conditional ARL0 refits (``arl_boot`` 40, the
+     monitor's default, which the study never reports) and without (the study's charts
+     now); the traces (statistic, limit, alarm, ARL0, notes) must be identical;
+   - the 10 figures drawn in this process and on the pool (``make_figures(...,
+     executor=)``); the PNGs must be identical pixel for pixel.
+
 CPU times are process times; on a shared machine they grow with the load too (caches,
 hyper-threads), so the load average is reported beside them.
 
-Run: ``python benchmarks/bench_demo.py [--quick]`` (quick: 4 round cuts, full: 12).
+Run: ``python benchmarks/bench_demo.py [--quick] [--study DIR]`` (quick: 4 round cuts,
+full: 12).
 """
 
 from __future__ import annotations
@@ -58,16 +67,51 @@ def _timed(fn: Any) -> tuple[Any, dict[str, float]]:
                  "load_average_1min": load}
 
 
-def main(quick: bool = False) -> dict[str, Any]:
+def main(quick: bool = False, study: str | None = None) -> dict[str, Any]:
     from toolwatch.parallel import get_executor
 
     layers, rounds = (1, 4) if quick else (2, 6)
     tmp = Path(tempfile.mkdtemp(prefix="bench-demo-"))
     try:
         with get_executor("processes", n_workers=2) as executor:
-            return _measure(tmp, layers, rounds, executor)
+            out = _measure(tmp, layers, rounds, executor)
+            if study is not None:
+                out["after_extraction"] = _after_extraction(Path(study), tmp, executor)
+            return out
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _after_extraction(folder: Path, tmp: Path, ex: Any) -> dict[str, Any]:
+    """Charts with and without the conditional ARL0, figures here and on the pool."""
+    from matplotlib.image import imread
+
+    from toolwatch.report import make_figures
+    from toolwatch.study import DEFAULT_CHARTS, load_study
+    from toolwatch.study._run import _run_charts
+
+    result = load_study(folder)
+    train_where = result.config.get("train_where", "layer <= 2")
+    with_refits = {name: {k: v for k, v in spec.items() if k != "arl_boot"}
+                   for name, spec in DEFAULT_CHARTS.items()}
+
+    def charts(specs: dict[str, Any]) -> Any:
+        return _run_charts(result.manifest, specs, result.features, train_where, [], False,
+                           ex, None)
+
+    old, t_old = _timed(lambda: charts(with_refits))
+    new, t_new = _timed(lambda: charts(DEFAULT_CHARTS))
+    same_traces = old.keys() == new.keys() and all(
+        old[k].rows.equals(new[k].rows) and (old[k].alarm, old[k].arl0, old[k].notes)
+        == (new[k].alarm, new[k].arl0, new[k].notes) for k in old)
+    here, t_here = _timed(lambda: make_figures(result, tmp / "figures_here"))
+    pool, t_pool = _timed(lambda: make_figures(result, tmp / "figures_pool", executor=ex))
+    same_pngs = list(here) == list(pool) and all(
+        np.array_equal(imread(here[k]), imread(pool[k])) for k in here)
+    return {"charts": len(new), "charts_with_conditional_arl0": t_old,
+            "charts_without": t_new, "same_traces": same_traces, "figures": len(pool),
+            "figures_in_this_process": t_here, "figures_on_the_pool": t_pool,
+            "same_pngs": same_pngs}
 
 
 def _measure(tmp: Path, layers: int, rounds: int, ex: Any) -> dict[str, Any]:
@@ -124,4 +168,6 @@ def _measure(tmp: Path, layers: int, rounds: int, ex: Any) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    print(json.dumps(main(quick="--quick" in sys.argv), indent=2))
+    args = sys.argv[1:]
+    study_dir = args[args.index("--study") + 1] if "--study" in args else None
+    print(json.dumps(main(quick="--quick" in args, study=study_dir), indent=2))

@@ -254,17 +254,26 @@ def _run_charts(
     """Fit and score every chart of every tool; what cannot be trained joins ``skipped``."""
     done = {(s.tool, s.chart) for s in skipped}
     tasks = []
+    streams: dict[tuple[str, str], ChartTask | DataError] = {}  # one split per tool and set
     for tool in dict.fromkeys(manifest["tool"].astype(str)):
         for name, spec in chart_specs.items():
             if (tool, name) in done:
                 continue
-            try:
-                tasks.append(_chart_task(tool, name, spec, features[spec["features"]],
-                                         train_where))
-            except DataError as exc:
+            key = (tool, str(spec["features"]))
+            if key not in streams:
+                try:
+                    streams[key] = _chart_task(tool, name, spec, features[key[1]],
+                                               train_where)
+                except DataError as exc:
+                    streams[key] = exc
+            split = streams[key]
+            if isinstance(split, DataError):
                 if strict:
-                    raise
-                skipped.append(Skipped(tool, str(exc), name))
+                    raise split
+                skipped.append(Skipped(tool, str(split), name))
+                continue
+            tasks.append(ChartTask(tool, name, dict(spec), split.x_train, split.x_monitor,
+                                   split.rows))
     if progress is not None:
         progress("charts", 0, len(tasks))
     ex = executor if executor is not None else SerialExecutor()
