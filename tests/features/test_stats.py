@@ -39,3 +39,27 @@ def test_extractor_picks_channel_and_rejects_dead_channel():
                                   signal_statistics(u))
     with pytest.raises(DataError, match="output is constant"):
         ex.extract(u, np.zeros(100), 1.0)
+
+
+@pytest.mark.filterwarnings("ignore:Precision loss occurred")  # SciPy, constant signal
+def test_skewness_and_kurtosis_equal_scipy_bit_for_bit():
+    """The moments are computed without scipy.stats but must be SciPy's values exactly:
+    Gaussian, heavy-tailed, quantised and offset signals of many lengths and scales, and
+    the constant signal (NaN in both)."""
+    from toolwatch.features._stats import _skew_kurtosis
+
+    rng = np.random.default_rng(7)
+    signals = []
+    for i in range(120):
+        n = int(rng.integers(3, 60_000))
+        x = rng.standard_normal(n) * 10 ** rng.uniform(-6, 6) + rng.uniform(-2, 2)
+        if i % 3 == 0:
+            x = rng.standard_t(3, n) + 1e3
+        if i % 5 == 0:
+            x = np.round(x * 100) / 100
+        signals.append(x)
+    signals += [np.full(100, 3.3), np.zeros(50), np.array([1.0, -2.0, 4.0])]
+    for x in signals:
+        got = np.array(_skew_kurtosis(x))
+        want = np.array([stats.skew(x), stats.kurtosis(x, fisher=False)])
+        np.testing.assert_array_equal(got, want)

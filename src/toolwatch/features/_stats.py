@@ -29,11 +29,12 @@ def signal_statistics(x: np.ndarray) -> np.ndarray:
     total = energy.sum()
     p = energy[energy > 0] / total
     rms = np.sqrt(total / x.size)
+    skewness, kurtosis = _skew_kurtosis(x)
     return np.array([
         x.mean(),
         x.var(),
-        _stats().skew(x),
-        _stats().kurtosis(x, fisher=False),
+        skewness,
+        kurtosis,
         -np.sum(p * np.log(p)),
         np.median(x),
         np.ptp(x),
@@ -80,8 +81,21 @@ class SignalStatsExtractor:
         return f"SignalStatsExtractor(channel={self.channel!r})"
 
 
-def _stats() -> Any:
-    """scipy.stats, imported on first use (it costs ~1 s of start-up in every worker)."""
-    from scipy import stats
-
-    return stats
+def _skew_kurtosis(x: np.ndarray) -> tuple[float, float]:
+    """``scipy.stats.skew(x)`` and ``scipy.stats.kurtosis(x, fisher=False)`` (biased), the
+    same operations in the same order, so the same values bit for bit (tested against
+    SciPy), without importing ``scipy.stats`` (about 1 s of CPU in every worker) or its
+    per-call dispatch (about 2 ms a snapshot for the two): central moments about
+    ``mean(x)``, ``m3`` from ``d² · d`` and ``m4`` from ``(d²)²`` as SciPy's
+    exponentiation by squares forms them; NaN where the variance is zero to within
+    rounding of the mean, as SciPy returns."""
+    with np.errstate(all="ignore"):
+        mean = np.mean(x, keepdims=True)
+        d = x - mean
+        d2 = d**2
+        m2 = np.mean(d2)
+        m3 = np.mean(d2 * d)
+        m4 = np.mean(d2**2)
+        if m2 <= (np.finfo(float).eps * mean[0]) ** 2:
+            return float("nan"), float("nan")
+        return float(m3 / m2**1.5), float(m4 / m2**2.0)
