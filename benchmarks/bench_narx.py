@@ -25,6 +25,7 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg  # noqa: F401  (SciPy's BLAS loaded before the limit: it caps loaded ones)
 from threadpoolctl import threadpool_limits
 
 from toolwatch.narx import Term, build_dictionary, candidate_terms, frols, frols_signals, identify

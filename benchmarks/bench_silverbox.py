@@ -21,6 +21,7 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg  # noqa: F401  (SciPy's BLAS loaded before the limit: it caps loaded ones)
 from scipy.io import loadmat
 from threadpoolctl import threadpool_limits
 
