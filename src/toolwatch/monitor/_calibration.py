@@ -20,6 +20,7 @@ from toolwatch.monitor._limits import (
     jackson_mudholkar_limit,
     kde_limit,
 )
+from toolwatch.monitor._params import arl_estimate_names
 from toolwatch.monitor._results import is_number
 from toolwatch.monitor._trend import training_check
 
@@ -156,30 +157,36 @@ def sim_stream(mon: Monitor, u: np.ndarray) -> np.ndarray:
 
 
 def arl_report(mon: Monitor, u: np.ndarray) -> dict[str, Any]:
+    """The tail report and the plug-in ARL estimates ``mon.arl_estimates`` asks for.
+
+    Only the estimates asked for are computed and present (the others are absent, not
+    NaN); each is seeded by ``mon.random_state`` alone, so with an integer seed it is the
+    same number whichever others are computed.
+    """
     report = tail_report(mon)
     eng = mon.engine_
-    stream = sim_stream(mon, u)
+    wanted = arl_estimate_names(mon.arl_estimates)
     b = block_length(mon, len(u))
     delta = float(mon.arl_noncentrality)
+    stream = sim_stream(mon, u) if any(k.endswith("_bootstrap") for k in wanted) else u
     out: dict[str, ArlEstimate] = {}
     for label, nc in (("arl0", 0.0), ("arl1", delta)):
-        out[f"{label}_simulation"] = arl_simulate(
-            eng, mon.ucl_, eng.sim_mean, eng.sim_cov, nc,
-            random_state=mon.random_state, **arl_kwargs(mon),
-        )
-        out[f"{label}_bootstrap"] = arl_bootstrap(
-            eng, mon.ucl_, stream, nc, b, random_state=mon.random_state,
-            **arl_kwargs(mon),
-        )
+        if f"{label}_simulation" in wanted:
+            out[f"{label}_simulation"] = arl_simulate(
+                eng, mon.ucl_, eng.sim_mean, eng.sim_cov, nc,
+                random_state=mon.random_state, **arl_kwargs(mon),
+            )
+        if f"{label}_bootstrap" in wanted:
+            out[f"{label}_bootstrap"] = arl_bootstrap(
+                eng, mon.ucl_, stream, nc, b, random_state=mon.random_state,
+                **arl_kwargs(mon),
+            )
     report.update({k: v.to_dict() for k, v in out.items()})
     report["noncentrality"] = delta
     report["block_length"] = b
     report["nominal_arl0_single_point"] = 1.0 / float(mon.alpha)
-    logger.info(
-        "ARL0 %.0f (simulation) / %.0f (bootstrap), ARL1 at %.2g: %.1f / %.1f",
-        out["arl0_simulation"].arl, out["arl0_bootstrap"].arl, delta,
-        out["arl1_simulation"].arl, out["arl1_bootstrap"].arl,
-    )
+    logger.info("ARL estimates (ARL1 at %.2g): %s", delta,
+                ", ".join(f"{k} {v.arl:.1f}" for k, v in out.items()))
     return report
 
 

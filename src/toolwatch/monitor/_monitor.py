@@ -104,6 +104,13 @@ class Monitor(ReportedArlMixin, SklearnOutlierMixin, OutlierMixin, BaseEstimator
         ``2 (2 - λ)/λ`` for MEWMA, :math:`P_1^{1/3}` for SPE).
     arl : bool, default True
         Estimate ARL0 and ARL1 when fitting (``arl_report_``).
+    arl_estimates : "all", str or tuple of str, default "all"
+        Which plug-in estimates ``fit`` computes (with ``arl=True``): ``"all"`` is
+        ``("arl0_simulation", "arl0_bootstrap", "arl1_simulation", "arl1_bootstrap")``;
+        one of these names or a tuple of them computes only those, and only those are in
+        ``arl_report_`` (the tail report is always there). Each is seeded by
+        ``random_state`` alone, so with an integer seed it is the same number whichever
+        others are computed (with a ``Generator`` they share its draws, in that order).
     arl_noncentrality : float, default 1.0
         Mean shift for ARL1, in in-control standard deviations along the first component.
     arl_reps, arl_max_len : int
@@ -143,7 +150,8 @@ class Monitor(ReportedArlMixin, SklearnOutlierMixin, OutlierMixin, BaseEstimator
     labels_ : ndarray of bool, shape (P1,)
         Training points above the limit.
     arl_report_ : dict
-        ARL0 / ARL1 by simulation and block bootstrap, the effective sample size and a
+        ARL0 / ARL1 by simulation and block bootstrap (those ``arl_estimates`` names),
+        the effective sample size and a
         warning when the training set is too small for the tail. Both are plug-in
         estimates (the training estimates taken as the truth), so ARL0 is an upper bound
         for a small training set.
@@ -208,6 +216,7 @@ class Monitor(ReportedArlMixin, SklearnOutlierMixin, OutlierMixin, BaseEstimator
         singular: str = "raise",
         block_length: int | None = None,
         arl: bool = True,
+        arl_estimates: str | tuple[str, ...] = "all",
         arl_noncentrality: float = 1.0,
         arl_reps: int = 100,
         arl_max_len: int = 10000,
@@ -234,6 +243,7 @@ class Monitor(ReportedArlMixin, SklearnOutlierMixin, OutlierMixin, BaseEstimator
         self.singular = singular
         self.block_length = block_length
         self.arl = arl
+        self.arl_estimates = arl_estimates
         self.arl_noncentrality = arl_noncentrality
         self.arl_reps = arl_reps
         self.arl_max_len = arl_max_len

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -23,6 +24,36 @@ RECOMMENDED_CHART: dict[str, Any] = {"chart": "t2", "scale": "rounds", "limit": 
 #: Without ``groups``, training is cut into at most this many consecutive blocks.
 MAX_PSEUDO_ROUNDS = 50
 LIMITS = ("kde", "f", "chi2", "bootstrap", "jm")
+#: The plug-in ARL estimates ``fit`` can compute (``arl_estimates``), in the order it runs them.
+ARL_ESTIMATES = ("arl0_simulation", "arl0_bootstrap", "arl1_simulation", "arl1_bootstrap")
+
+
+def arl_estimate_names(value: object) -> tuple[str, ...]:
+    """The estimates ``arl_estimates`` asks for, in :data:`ARL_ESTIMATES` order.
+
+    ``"all"`` is every one; a name is that one; a tuple or list is those named. Raises
+    :class:`DataError` (one line, with the nearest valid value) for anything else.
+    """
+    allowed = f"'all', one of {ARL_ESTIMATES} or a tuple of them"
+    choices: tuple[str, ...]
+    if isinstance(value, str):
+        if value == "all":
+            return ARL_ESTIMATES
+        names: tuple[object, ...] = (value,)
+        choices = ("all", *ARL_ESTIMATES)
+    elif isinstance(value, tuple | list):
+        if not value:
+            raise DataError(f"arl_estimates is empty; name at least one of {ARL_ESTIMATES} "
+                            "(arl=False computes none)")
+        names, choices = tuple(value), ARL_ESTIMATES
+    else:
+        raise DataError(f"arl_estimates must be {allowed}, got {value!r}; e.g. 'all'")
+    for name in names:
+        if name not in ARL_ESTIMATES:
+            near = difflib.get_close_matches(str(name), choices, n=1, cutoff=0.0)[0]
+            raise DataError(f"arl_estimates must be {allowed}, got {value!r}; "
+                            f"did you mean {near!r}?")
+    return tuple(k for k in ARL_ESTIMATES if k in names)
 
 
 def validate_params(mon: Monitor) -> None:
@@ -49,6 +80,7 @@ def validate_params(mon: Monitor) -> None:
     if mon.scale == "rounds" and mon.chart != "t2":
         raise DataError(f"scale='rounds' is for chart='t2', not {mon.chart!r}")
     check_quantile(mon.trend_alpha, "trend_alpha", "0.05")
+    arl_estimate_names(mon.arl_estimates)
     if isinstance(mon.arl_boot, bool) or not isinstance(mon.arl_boot, int | np.integer) or (
         mon.arl_boot < 0 or mon.arl_boot == 1
     ):

@@ -98,7 +98,10 @@ def monitor_from_dict(cls: type[Monitor], d: dict[str, Any]) -> Monitor:
         got = d.get("format") if isinstance(d, dict) else type(d).__name__
         raise FileFormatError(f"not a toolwatch monitor (format {got!r}, expected {FORMAT!r})")
     try:
-        mon = cls(**d["config"])
+        config = dict(d["config"])
+        if isinstance(config.get("arl_estimates"), list):  # a tuple, as JSON writes it
+            config["arl_estimates"] = tuple(config["arl_estimates"])
+        mon = cls(**config)
         mon.n_features_in_ = int(d["n_features_in"])
         mon.feature_names_in_ = list(d["feature_names"])
         mon.mean_ = np.asarray(d["standardization"]["mean"], dtype=float)

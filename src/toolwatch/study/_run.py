@@ -37,10 +37,11 @@ PAPER_CHART: dict[str, Any] = {"chart": "t2", "n_components": 0.99, "window": 20
                                "limit": "kde", "alpha": 0.001, "run_length": 7}
 
 #: ARL0 by block bootstrap of the training stream (monitor's estimate), 30 streams. The
-#: monitor's conditional ARL0 (``arl_boot`` refits on resampled training rounds, 70 % of a
-#: chart's CPU) is not computed: the study reports the block-bootstrap ARL0 only (the
-#: replication, which reports the conditional one, sets its own charts).
-_ARL = {"arl": True, "arl_reps": 30, "arl_boot": 0}
+#: study reports that one only, so neither the monitor's conditional ARL0 (``arl_boot``
+#: refits on resampled training rounds, 70 % of a chart's CPU) nor its other plug-in
+#: estimates (ARL0 by simulation, ARL1: half of the rest) are computed (the replication,
+#: which reports the conditional one, sets its own charts).
+_ARL = {"arl": True, "arl_reps": 30, "arl_boot": 0, "arl_estimates": "arl0_bootstrap"}
 
 #: Charts run per tool. ``features`` names the feature set; ``label`` is the report's name;
 #: ``table`` says where the chart's alarm is tabulated: ``"paper"`` (Table II, the paper's
