@@ -151,10 +151,9 @@ class Monitor(ReportedArlMixin, SklearnOutlierMixin, OutlierMixin, BaseEstimator
         Training points above the limit.
     arl_report_ : dict
         ARL0 / ARL1 by simulation and block bootstrap (those ``arl_estimates`` names),
-        the effective sample size and a
-        warning when the training set is too small for the tail. Both are plug-in
-        estimates (the training estimates taken as the truth), so ARL0 is an upper bound
-        for a small training set.
+        the effective sample size and a warning when the training set is too small for
+        the tail. Both are plug-in estimates (the training estimates taken as the
+        truth), so ARL0 is an upper bound for a small training set.
     training_check_ : dict
         The training check (:func:`training_check`): per series its Kendall tau,
         p-value and direction, the names of what drifts and the warning text.

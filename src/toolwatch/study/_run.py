@@ -39,8 +39,8 @@ PAPER_CHART: dict[str, Any] = {"chart": "t2", "n_components": 0.99, "window": 20
 #: ARL0 by block bootstrap of the training stream (monitor's estimate), 30 streams. The
 #: study reports that one only, so neither the monitor's conditional ARL0 (``arl_boot``
 #: refits on resampled training rounds, 70 % of a chart's CPU) nor its other plug-in
-#: estimates (ARL0 by simulation, ARL1: half of the rest) are computed (the replication,
-#: which reports the conditional one, sets its own charts).
+#: estimates (ARL0 by simulation and ARL1, about half of the rest) are computed (the
+#: replication, which reports the conditional one, sets its own charts).
 _ARL = {"arl": True, "arl_reps": 30, "arl_boot": 0, "arl_estimates": "arl0_bootstrap"}
 
 #: Charts run per tool. ``features`` names the feature set; ``label`` is the report's name;
