@@ -110,3 +110,53 @@ def test_sensor_response_is_flat_in_band_and_10_percent_up_at_the_band_edge():
         assert abs(h[0]) == pytest.approx(0.9, abs=0.01)
         assert abs(h[1]) == pytest.approx(1.0, abs=0.01)
         assert abs(h[2]) == pytest.approx(1.1, abs=0.01)
+
+
+def test_register_filters_equal_the_section_filter_bit_for_bit():
+    """background_forces (one section per band) and sensor_output (two sections) run their
+    recursions in registers; the values must be those of sos_filter's general loop."""
+    import math
+
+    from toolwatch.simulate import MillingConfig
+    from toolwatch.simulate._experiment import _Plan
+    from toolwatch.simulate._kernel import background_forces, sensor_output, sos_filter
+
+    plan = _Plan.build(MillingConfig())
+    assert plan.spindle_sos.shape[0] == 1 and plan.floor_sos.shape[0] == 1
+    rng = np.random.default_rng(11)
+    n = 5000
+    white = rng.standard_normal((4, n))
+    ext = np.empty((n, 4))
+    background_forces(white, plan.spindle_sos, plan.floor_sos, 1.7, 2.3, 0.4,
+                      2 * math.pi * 49.0, 0.3, 0.25, 1 / 51200, ext)
+    want = np.empty((n, 4))
+    tmp = np.empty(n)
+    for i, (sos, gain) in enumerate(((plan.spindle_sos, 1.7), (plan.spindle_sos, 1.7),
+                                     (plan.floor_sos, 2.3), (plan.floor_sos, 2.3))):
+        sos_filter(sos, white[i], tmp)
+        want[:, i] = gain * tmp
+    dt = 1 / 51200
+    pump = 0.4 * np.array([math.sin(2 * math.pi * 49.0 * (0.25 + k * dt) + 0.3)
+                           for k in range(n)])
+    want[:, 2] += pump
+    want[:, 3] += pump
+    np.testing.assert_array_equal(ext, want)
+    # a two-section band takes the general route and gives the same as sos_filter
+    two = np.vstack([plan.spindle_sos, plan.spindle_sos])
+    background_forces(white, two, two, 1.0, 1.0, 0.0, 1.0, 0.0, 0.0, 1e-3, ext)
+    sos_filter(two, white[0], tmp)
+    np.testing.assert_array_equal(ext[:, 0], tmp)
+
+    acc = rng.standard_normal((n, 4))
+    for sos in plan.sensor_sos:
+        assert sos.shape[0] == 2
+        out = np.empty(n)
+        sensor_output(acc, 2, 0.6, 0.8, sos, 0.01, out)
+        a = (0.6 * acc[:, 2] + 0.8 * acc[:, 3]) * 0.01
+        ref = np.empty(n)
+        sos_filter(sos, a, ref)
+        np.testing.assert_array_equal(out, ref)
+    three = np.vstack([plan.sensor_sos[0], plan.spindle_sos])
+    sensor_output(acc, 0, 1.0, 0.0, three, 1.0, out)
+    sos_filter(three, acc[:, 0].copy(), ref)
+    np.testing.assert_array_equal(out, ref)

@@ -439,16 +439,49 @@ def background_forces(
     Tool side (columns 0, 1): ``spindle_n`` times low-passed noise; workpiece side
     (2, 3): ``floor_n`` times low-passed noise plus the pump line
     ``pump_n sin(pump_w t + phase)`` in both directions.
+
+    With one section per filter (the default noise bands) the four recursions run side by
+    side with their states in registers, the same operations in the same order as
+    :func:`sos_filter` (so the same values, bit for bit: tested), about 2.5 times faster
+    than four passes through memory; other filters take :func:`sos_filter`.
     """
     n = white.shape[1]
-    tmp = np.empty(n)
-    for i in range(2):
-        sos_filter(spindle_sos, white[i], tmp)
+    if spindle_sos.shape[0] == 1 and floor_sos.shape[0] == 1:
+        a0, a1, a2 = spindle_sos[0, 0], spindle_sos[0, 1], spindle_sos[0, 2]
+        a4, a5 = spindle_sos[0, 4], spindle_sos[0, 5]
+        b0, b1, b2 = floor_sos[0, 0], floor_sos[0, 1], floor_sos[0, 2]
+        b4, b5 = floor_sos[0, 4], floor_sos[0, 5]
+        p0 = p1 = q0 = q1 = r0 = r1 = s0 = s1 = 0.0
         for k in range(n):
-            ext[k, i] = spindle_n * tmp[k]
-        sos_filter(floor_sos, white[2 + i], tmp)
-        for k in range(n):
-            ext[k, 2 + i] = floor_n * tmp[k]
+            v = white[0, k]
+            y = a0 * v + p0
+            p0 = a1 * v - a4 * y + p1
+            p1 = a2 * v - a5 * y
+            ext[k, 0] = spindle_n * y
+            v = white[1, k]
+            y = a0 * v + q0
+            q0 = a1 * v - a4 * y + q1
+            q1 = a2 * v - a5 * y
+            ext[k, 1] = spindle_n * y
+            v = white[2, k]
+            y = b0 * v + r0
+            r0 = b1 * v - b4 * y + r1
+            r1 = b2 * v - b5 * y
+            ext[k, 2] = floor_n * y
+            v = white[3, k]
+            y = b0 * v + s0
+            s0 = b1 * v - b4 * y + s1
+            s1 = b2 * v - b5 * y
+            ext[k, 3] = floor_n * y
+    else:
+        tmp = np.empty(n)
+        for i in range(2):
+            sos_filter(spindle_sos, white[i], tmp)
+            for k in range(n):
+                ext[k, i] = spindle_n * tmp[k]
+            sos_filter(floor_sos, white[2 + i], tmp)
+            for k in range(n):
+                ext[k, 2 + i] = floor_n * tmp[k]
     for k in range(n):
         pump = pump_n * math.sin(pump_w * (t0 + k * dt) + phase)
         ext[k, 2] += pump
@@ -460,8 +493,28 @@ def sensor_output(
     acc: np.ndarray, col: int, axis_x: float, axis_y: float, sos: np.ndarray,
     volts_per_ms2: float, out: np.ndarray,
 ) -> None:
-    """Sensor voltage: acceleration along the sensor axis through the sensor filter."""
+    """Sensor voltage: acceleration along the sensor axis through the sensor filter.
+
+    A two-section filter (the default sensor model) runs in one pass with its states in
+    registers, the same operations in the same order as :func:`sos_filter` (the same
+    values, bit for bit: tested); other filters take :func:`sos_filter`.
+    """
     n = acc.shape[0]
+    if sos.shape[0] == 2:
+        a0, a1, a2, a4, a5 = sos[0, 0], sos[0, 1], sos[0, 2], sos[0, 4], sos[0, 5]
+        b0, b1, b2, b4, b5 = sos[1, 0], sos[1, 1], sos[1, 2], sos[1, 4], sos[1, 5]
+        p0 = p1 = q0 = q1 = 0.0
+        for k in range(n):
+            v = (axis_x * acc[k, col] + axis_y * acc[k, col + 1]) * volts_per_ms2
+            y = a0 * v + p0
+            p0 = a1 * v - a4 * y + p1
+            p1 = a2 * v - a5 * y
+            v = y
+            y = b0 * v + q0
+            q0 = b1 * v - b4 * y + q1
+            q1 = b2 * v - b5 * y
+            out[k] = y
+        return
     a = np.empty(n)
     for k in range(n):
         a[k] = (axis_x * acc[k, col] + axis_y * acc[k, col + 1]) * volts_per_ms2
