@@ -63,3 +63,23 @@ def test_skewness_and_kurtosis_equal_scipy_bit_for_bit():
         got = np.array(_skew_kurtosis(x))
         want = np.array([stats.skew(x), stats.kurtosis(x, fisher=False)])
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.filterwarnings("ignore:Precision loss occurred")
+def test_statistics_equal_their_direct_formulas_bit_for_bit():
+    """signal_statistics takes shortcuts (one max/min pass, no mask copy without zeros,
+    moments without SciPy); each value must equal the direct formula exactly."""
+    rng = np.random.default_rng(21)
+    for i in range(60):
+        n = int(rng.integers(2, 20_000))
+        x = rng.standard_normal(n) * 10 ** rng.uniform(-4, 4) + rng.uniform(-3, 3)
+        if i % 3 == 0:
+            x[rng.integers(0, n, size=max(1, n // 7))] = 0.0
+        if i % 5 == 0:
+            x = -np.abs(x)
+        energy = x * x
+        p = energy[energy > 0] / energy.sum()
+        want = np.array([x.mean(), x.var(), stats.skew(x), stats.kurtosis(x, fisher=False),
+                         -np.sum(p * np.log(p)), np.median(x), np.ptp(x),
+                         np.max(np.abs(x)) / np.sqrt(energy.sum() / x.size)])
+        np.testing.assert_array_equal(signal_statistics(x), want)

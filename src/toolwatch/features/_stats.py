@@ -27,9 +27,11 @@ def signal_statistics(x: np.ndarray) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     energy = x * x
     total = energy.sum()
-    p = energy[energy > 0] / total
+    # the zero-energy samples dropped (a copy) only where there are any: same values
+    p = (energy if energy.min() > 0 else energy[energy > 0]) / total
     rms = np.sqrt(total / x.size)
     skewness, kurtosis = _skew_kurtosis(x)
+    top, bottom = x.max(), x.min()
     return np.array([
         x.mean(),
         x.var(),
@@ -37,8 +39,8 @@ def signal_statistics(x: np.ndarray) -> np.ndarray:
         kurtosis,
         -np.sum(p * np.log(p)),
         np.median(x),
-        np.ptp(x),
-        np.max(np.abs(x)) / rms,
+        top - bottom,  # np.ptp
+        max(top, -bottom) / rms,  # max |x|: negation is exact
     ])
 
 
