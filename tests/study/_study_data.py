@@ -37,3 +37,19 @@ def write_manifest(path: Path, rows: list[dict[str, object]]) -> Path:
     return path
 
 
+
+
+def chart_task(spec: dict, x: np.ndarray, n_train: int, chart: str = "chart") -> object:
+    """A study ChartTask of tool T1 over the feature rows ``x`` (the first ``n_train``
+    train, the rest monitor) with 40 segments per layer, 10 per round, wear 0..400 µm."""
+    import pandas as pd
+
+    from toolwatch.study._run import ChartTask
+
+    n = len(x)
+    rows = pd.DataFrame({"layer": np.repeat(np.arange(1, n // 40 + 1), 40),
+                         "round": np.tile(np.repeat(np.arange(1, 5), 10), n // 40),
+                         "segment": np.tile(np.arange(10), n // 10),
+                         "wear": np.linspace(0, 400, n)})
+    rows["phase"] = ["train"] * n_train + ["monitor"] * (n - n_train)
+    return ChartTask("T1", chart, dict(spec), x[:n_train], x[n_train:], rows)

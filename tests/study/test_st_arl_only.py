@@ -6,23 +6,19 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from _study_data import chart_task
 
 from toolwatch.study import DEFAULT_CHARTS
-from toolwatch.study._run import ChartTask, run_chart
+from toolwatch.study._run import run_chart
 
 ARL_CHARTS = [name for name, spec in DEFAULT_CHARTS.items() if spec.get("arl")]
 
 
-def _task(spec: dict) -> ChartTask:
+def _task(spec: dict):
     rng = np.random.default_rng(11)
-    n_train, n_mon = 240, 160
-    x = rng.standard_normal((n_train + n_mon, 5)) @ rng.standard_normal((5, 5))
-    x[n_train + 80:] += 2.0  # a shift the chart alarms on
-    rows = pd.DataFrame({"layer": np.repeat(np.arange(1, 11), 40),
-                         "round": np.tile(np.repeat(np.arange(1, 5), 10), 10),
-                         "segment": np.tile(np.arange(10), 40), "wear": np.linspace(0, 400, 400)})
-    rows["phase"] = ["train"] * n_train + ["monitor"] * n_mon
-    return ChartTask("T1", "chart", dict(spec), x[:n_train], x[n_train:], rows)
+    x = rng.standard_normal((400, 5)) @ rng.standard_normal((5, 5))
+    x[240 + 80:] += 2.0  # a shift the chart alarms on
+    return chart_task(spec, x, 240)
 
 
 def test_the_study_asks_for_the_bootstrap_arl0_only():

@@ -4,21 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from _study_data import chart_task
 
 from toolwatch.study import DEFAULT_CHARTS
-from toolwatch.study._run import ChartTask, run_chart
+from toolwatch.study._run import run_chart
 
 
-def _task(spec: dict) -> ChartTask:
+def _task(spec: dict):
     rng = np.random.default_rng(7)
-    n_train, n_mon = 240, 160
-    x = rng.standard_normal((n_train + n_mon, 6)) + 0.3 * rng.standard_normal((1, 6))
-    x[n_train + 60:] += 1.5  # a shift the chart alarms on
-    rows = pd.DataFrame({"layer": np.repeat(np.arange(1, 11), 40),
-                         "round": np.tile(np.repeat(np.arange(1, 5), 10), 10),
-                         "segment": np.tile(np.arange(10), 40), "wear": np.linspace(0, 400, 400)})
-    rows["phase"] = ["train"] * n_train + ["monitor"] * n_mon
-    return ChartTask("T1", "stats", dict(spec), x[:n_train], x[n_train:], rows)
+    x = rng.standard_normal((400, 6)) + 0.3 * rng.standard_normal((1, 6))
+    x[240 + 60:] += 1.5  # a shift the chart alarms on
+    return chart_task(spec, x, 240, chart="stats")
 
 
 def test_study_charts_without_the_conditional_arl0_report_the_same():
