@@ -412,6 +412,21 @@ def _advance(p: np.ndarray, q: np.ndarray, v: np.ndarray, gx: float, gy: float,
     return sx, sy
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _section(c: tuple[float, float, float, float, float], v: float, z0: float,
+             z1: float) -> tuple[float, float, float]:
+    """One second-order section, transposed direct form II: output and new states for
+    input ``v``, coefficients ``c = (b0, b1, b2, a1, a2)`` (scipy layout, a0 = 1)."""
+    y = c[0] * v + z0
+    return y, c[1] * v - c[3] * y + z1, c[2] * v - c[4] * y
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _coefs(sos: np.ndarray, s: int) -> tuple[float, float, float, float, float]:
+    """Section ``s`` of ``sos`` as :func:`_section` takes it."""
+    return sos[s, 0], sos[s, 1], sos[s, 2], sos[s, 4], sos[s, 5]
+
+
 @njit(cache=True, error_model="numpy")
 def sos_filter(sos: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """Second-order sections (scipy layout, a0 = 1), transposed direct form II, zero
@@ -421,10 +436,7 @@ def sos_filter(sos: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     for k in range(x.size):
         v = x[k]
         for s in range(ns):
-            y = sos[s, 0] * v + z[s, 0]
-            z[s, 0] = sos[s, 1] * v - sos[s, 4] * y + z[s, 1]
-            z[s, 1] = sos[s, 2] * v - sos[s, 5] * y
-            v = y
+            v, z[s, 0], z[s, 1] = _section(_coefs(sos, s), v, z[s, 0], z[s, 1])
         out[k] = v
 
 
@@ -447,32 +459,18 @@ def background_forces(
     """
     n = white.shape[1]
     if spindle_sos.shape[0] == 1 and floor_sos.shape[0] == 1:
-        a0, a1, a2 = spindle_sos[0, 0], spindle_sos[0, 1], spindle_sos[0, 2]
-        a4, a5 = spindle_sos[0, 4], spindle_sos[0, 5]
-        b0, b1, b2 = floor_sos[0, 0], floor_sos[0, 1], floor_sos[0, 2]
-        b4, b5 = floor_sos[0, 4], floor_sos[0, 5]
+        a = _coefs(spindle_sos, 0)
+        b = _coefs(floor_sos, 0)
         p0 = p1 = q0 = q1 = r0 = r1 = s0 = s1 = 0.0
         for k in range(n):
-            v = white[0, k]
-            y = a0 * v + p0
-            p0 = a1 * v - a4 * y + p1
-            p1 = a2 * v - a5 * y
-            ext[k, 0] = spindle_n * y
-            v = white[1, k]
-            y = a0 * v + q0
-            q0 = a1 * v - a4 * y + q1
-            q1 = a2 * v - a5 * y
-            ext[k, 1] = spindle_n * y
-            v = white[2, k]
-            y = b0 * v + r0
-            r0 = b1 * v - b4 * y + r1
-            r1 = b2 * v - b5 * y
-            ext[k, 2] = floor_n * y
-            v = white[3, k]
-            y = b0 * v + s0
-            s0 = b1 * v - b4 * y + s1
-            s1 = b2 * v - b5 * y
-            ext[k, 3] = floor_n * y
+            y0, p0, p1 = _section(a, white[0, k], p0, p1)
+            y1, q0, q1 = _section(a, white[1, k], q0, q1)
+            y2, r0, r1 = _section(b, white[2, k], r0, r1)
+            y3, s0, s1 = _section(b, white[3, k], s0, s1)
+            ext[k, 0] = spindle_n * y0
+            ext[k, 1] = spindle_n * y1
+            ext[k, 2] = floor_n * y2
+            ext[k, 3] = floor_n * y3
     else:
         tmp = np.empty(n)
         for i in range(2):
@@ -501,19 +499,12 @@ def sensor_output(
     """
     n = acc.shape[0]
     if sos.shape[0] == 2:
-        a0, a1, a2, a4, a5 = sos[0, 0], sos[0, 1], sos[0, 2], sos[0, 4], sos[0, 5]
-        b0, b1, b2, b4, b5 = sos[1, 0], sos[1, 1], sos[1, 2], sos[1, 4], sos[1, 5]
+        c0, c1 = _coefs(sos, 0), _coefs(sos, 1)
         p0 = p1 = q0 = q1 = 0.0
         for k in range(n):
             v = (axis_x * acc[k, col] + axis_y * acc[k, col + 1]) * volts_per_ms2
-            y = a0 * v + p0
-            p0 = a1 * v - a4 * y + p1
-            p1 = a2 * v - a5 * y
-            v = y
-            y = b0 * v + q0
-            q0 = b1 * v - b4 * y + q1
-            q1 = b2 * v - b5 * y
-            out[k] = y
+            v, p0, p1 = _section(c0, v, p0, p1)
+            out[k], q0, q1 = _section(c1, v, q0, q1)
         return
     a = np.empty(n)
     for k in range(n):
