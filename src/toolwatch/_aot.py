@@ -184,27 +184,38 @@ def _jit_forced() -> bool:
     return os.environ.get("TOOLWATCH_JIT", "").strip() not in ("", "0")
 
 
+def _module_name(wanted: dict[str, str]) -> str:
+    """The AOT module's name for a build key (:func:`build_for`)."""
+    return f"{_STEM}_{_key(wanted)}"
+
+
+def _current_paths(wanted: dict[str, str]) -> tuple[str, list[Path]]:
+    """The module name built for ``wanted`` and its files in :func:`kernel_dirs`, in
+    search order."""
+    name = _module_name(wanted)
+    paths = [folder / f"{name}{_suffix()}" for folder in kernel_dirs()]
+    return name, [path for path in paths if path.is_file()]
+
+
 def _load_aot() -> ModuleType | None:
     """The current AOT module, or None (JIT forced, not built, stale or unloadable)."""
     if "module" in _loaded:
         return _loaded["module"]
     module = None
     if not _jit_forced():
-        name = f"{_STEM}_{_key(build_for())}"
-        for folder in kernel_dirs():
-            path = folder / f"{name}{_suffix()}"
-            if path.is_file():
-                try:
-                    spec = importlib.util.spec_from_file_location(name, path)
-                    assert spec is not None and spec.loader is not None
-                    module = importlib.util.module_from_spec(spec)
-                    spec.loader.exec_module(module)
-                except (ImportError, OSError, AssertionError):
-                    module = None
-                    continue
-                if all(hasattr(module, k) for k in KERNELS):
-                    break
+        name, paths = _current_paths(build_for())
+        for path in paths:
+            try:
+                spec = importlib.util.spec_from_file_location(name, path)
+                assert spec is not None and spec.loader is not None
+                module = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(module)
+            except (ImportError, OSError, AssertionError):
                 module = None
+                continue
+            if all(hasattr(module, k) for k in KERNELS):
+                break
+            module = None
     _loaded["module"] = module
     return module
 
@@ -284,10 +295,8 @@ def _manifests(folders: list[Path]) -> list[tuple[Path, dict[str, Any]]]:
 def kernel_status() -> KernelStatus:
     """The status line of ``toolwatch kernels``."""
     wanted = build_for()
-    name = f"{_STEM}_{_key(wanted)}"
     folders = kernel_dirs()
-    current = next((f / f"{name}{_suffix()}" for f in folders
-                    if (f / f"{name}{_suffix()}").is_file()), None)
+    current = next(iter(_current_paths(wanted)[1]), None)
     if _jit_forced():
         where = f" ({current})" if current else ""
         return KernelStatus("forced JIT", f"forced JIT (TOOLWATCH_JIT is set): numba's JIT "
@@ -333,7 +342,7 @@ def build(folder: Path | None = None) -> Path:
 
     target = Path(folder) if folder is not None else build_dir()
     wanted = build_for()
-    name = f"{_STEM}_{_key(wanted)}"
+    name = _module_name(wanted)
     try:
         target.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
